@@ -1,0 +1,94 @@
+"""Choosing an OpenCL device, without ever prompting.
+
+Order: an explicit ``queue=`` wins; else ``$PYOPENCL_CTX`` (pyopencl's own
+convention, e.g. ``0:1``); else the best device found: a GPU if there is one,
+else the newest PoCL, else the first device.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import threading
+from dataclasses import dataclass
+
+import pyopencl as cl
+
+
+class NoDeviceError(RuntimeError):
+    """No OpenCL platform or device could be found."""
+
+
+NO_DEVICE_HELP = (
+    "clnormals found no OpenCL device. A CPU device comes from PoCL: "
+    "`pip install pocl-binary-distribution` (Linux); or install your GPU vendor's OpenCL driver. "
+    'Without OpenCL, pass backend="numpy" to use the float64 reference implementation.'
+)
+
+
+@dataclass(frozen=True)
+class DeviceChoice:
+    device: cl.Device
+    reason: str
+
+
+def _pocl_version(platform: cl.Platform) -> tuple[int, ...] | None:
+    if "Portable Computing Language" not in platform.name and "PoCL" not in platform.version:
+        return None
+    match = re.search(r"PoCL (\d+)\.(\d+)", platform.version)
+    return (int(match.group(1)), int(match.group(2))) if match else (0, 0)
+
+
+def all_devices() -> list[cl.Device]:
+    """Every device of every platform, in platform order; raises NoDeviceError."""
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error as error:
+        raise NoDeviceError(f"{NO_DEVICE_HELP} (pyopencl: {error})") from error
+    devices = [d for p in platforms for d in p.get_devices()]
+    if not devices:
+        raise NoDeviceError(NO_DEVICE_HELP)
+    return devices
+
+
+def choose_device() -> DeviceChoice:
+    """The default device and why it was chosen (ignores $PYOPENCL_CTX)."""
+    devices = all_devices()
+    gpus = [d for d in devices if d.type & cl.device_type.GPU]
+    if gpus:
+        return DeviceChoice(gpus[0], f"first GPU of {len(devices)} device(s)")
+    pocl = [d for d in devices if _pocl_version(d.platform) is not None]
+    if pocl:
+        newest = max(pocl, key=lambda d: _pocl_version(d.platform))  # max keeps the first of equals
+        version = ".".join(map(str, _pocl_version(newest.platform)))
+        return DeviceChoice(newest, f"no GPU; newest PoCL ({version}) of {len(devices)} device(s)")
+    return DeviceChoice(devices[0], f"no GPU and no PoCL; first of {len(devices)} device(s)")
+
+
+_default_lock = threading.Lock()
+_default_queue: cl.CommandQueue | None = None
+_default_reason = ""
+
+
+def default_queue() -> cl.CommandQueue:
+    """The process-wide default in-order queue, created on first use."""
+    global _default_queue, _default_reason
+    with _default_lock:
+        if _default_queue is None:
+            if os.environ.get("PYOPENCL_CTX"):
+                try:
+                    context = cl.create_some_context(interactive=False)
+                except cl.Error as error:
+                    raise NoDeviceError(f"{NO_DEVICE_HELP} (PYOPENCL_CTX={os.environ['PYOPENCL_CTX']!r}: {error})") from error
+                _default_reason = f"PYOPENCL_CTX={os.environ['PYOPENCL_CTX']!r}"
+            else:
+                choice = choose_device()
+                context = cl.Context([choice.device])
+                _default_reason = choice.reason
+            _default_queue = cl.CommandQueue(context)
+        return _default_queue
+
+
+def default_reason() -> str:
+    """Why the default queue's device was chosen ('' before first use)."""
+    return _default_reason

@@ -1,0 +1,76 @@
+"""Kernel sources, program builds and kernel objects, each made once.
+
+Programs are cached per (context, file, defines); every kernel is retrieved
+from its program once.  ``clnormals.h`` is prepended to each source rather
+than reached through ``-I``, so a build never depends on an include path and
+any cache keyed on the source text also covers the header.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+from importlib.resources import files
+from pathlib import Path
+
+import pyopencl as cl
+
+HEADER = "clnormals.h"
+
+
+class KernelBuildError(RuntimeError):
+    """An OpenCL program failed to build; the message holds the build log."""
+
+
+def kernel_dir() -> Path:
+    """Folder of the .cl sources: $CLNORMALS_KERNEL_DIR, the installed
+    package's kernels/, or the checkout's kernels/ (``pip install -e .``)."""
+    candidates = [
+        os.environ.get("CLNORMALS_KERNEL_DIR"),
+        str(files("clnormals") / "kernels"),
+        str(Path(__file__).resolve().parents[2] / "kernels"),
+    ]
+    for candidate in candidates:
+        if candidate and (Path(candidate) / HEADER).is_file():
+            return Path(candidate)
+    raise FileNotFoundError(f"clnormals kernels not found; tried {[c for c in candidates if c]}")
+
+
+def _source(filename: str) -> str:
+    folder = kernel_dir()
+    header = (folder / HEADER).read_text()
+    body = (folder / filename).read_text()
+    return f'{header}\n#line 1 "{filename}"\n{body}'
+
+
+def _options(defines: dict[str, int]) -> list[str]:
+    return [f"-D{name}={int(value)}" for name, value in sorted(defines.items())]
+
+
+_lock = threading.Lock()
+_kernels: dict[tuple, dict[str, cl.Kernel]] = {}
+
+
+def kernels(context: cl.Context, filename: str, names: tuple[str, ...], **defines: int) -> dict[str, cl.Kernel]:
+    """The named kernels of ``filename`` built for ``context`` with ``defines``.
+
+    Built on first request and cached; later calls return the same Kernel
+    objects.  A failed build raises KernelBuildError with the device names,
+    the options and the compiler log.
+    """
+    key = (context, filename, tuple(sorted(defines.items())), names)
+    with _lock:
+        found = _kernels.get(key)
+        if found is None:
+            options = _options(defines)
+            program = cl.Program(context, _source(filename))
+            try:
+                program.build(options=options)
+            except cl.Error as error:
+                devices = ", ".join(d.name for d in context.devices)
+                raise KernelBuildError(
+                    f"building {filename} with {' '.join(options)} failed on {devices}:\n{error}"
+                ) from error
+            found = {name: cl.Kernel(program, name) for name in names}
+            _kernels[key] = found
+        return found

@@ -1,0 +1,178 @@
+"""Topology: a triangle mesh's connectivity, built once and reused for every
+frame (DESIGN section 3.4).
+
+Holds the caller's faces, an internal vertex order chosen for memory locality
+(reverse Cuthill-McKee), and the vertex -> corner adjacency in two forms:
+
+* a CSR over corners ``f * 3 + k`` (for the two-stage face kernel + gather);
+* per-incidence vertex pairs (for the fused kernel): for each corner of v in
+  a face rotated to ``(v, j, k)``, the pair ``(j, k)``; the first ``SLOTS``
+  of each vertex in a column-major fixed-width table, the rest in a CSR.
+
+All of it is numpy, vectorized, and computed lazily on first use.  The arrays
+are read-only: a Topology never changes after it is made.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse
+import scipy.sparse.csgraph
+
+from . import validate
+
+SLOTS = 6
+"""Fixed adjacency slots per vertex in the fused layout (6 = the valence of
+a regular triangulation; the rest of a vertex's corners overflow to a CSR)."""
+
+REORDERINGS = ("rcm", None)
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
+
+
+class Topology:
+    """Connectivity of a triangle mesh, independent of vertex positions.
+
+    Parameters
+    ----------
+    faces : (F, 3) int array_like, counter-clockwise, indices in [0, n_vertices)
+    n_vertices : int, V
+    reorder : None or "rcm"
+        None (default) processes vertices in the caller's order.  "rcm"
+        processes them internally in reverse Cuthill-McKee order, which keeps
+        neighbours close in memory, at the price of permuting positions in
+        and normals out on every call (two extra passes).  Measured here
+        (benchmarks/vertex_normals.py) that pays only for badly ordered
+        meshes (e.g. randomly shuffled); for a mesh you own, renumber it once
+        with ``clnormals.reorder_mesh`` instead.  Results are always returned
+        in the caller's order.
+
+    Attributes
+    ----------
+    faces : (F, 3) int32, the caller's faces
+    order : (V,) int32, caller index of internal vertex i
+    rank : (V,) int32, internal index of caller vertex v (inverse of order)
+    """
+
+    def __init__(self, faces, n_vertices: int, *, reorder: str | None = None):
+        if reorder not in REORDERINGS:
+            raise ValueError(f"reorder must be one of {REORDERINGS}; found {reorder!r}")
+        n_vertices = int(n_vertices)
+        self.faces = _frozen(validate.faces(faces, n_vertices))
+        self.n_vertices = n_vertices
+        self.reorder = reorder
+        self._device = {}  # pyopencl.Context -> uploaded buffers, see opencl.device_topology
+
+    @classmethod
+    def from_mesh(cls, mesh, **kwargs) -> Topology:
+        """Topology of a ``trimesh.Trimesh`` (its faces and vertex count)."""
+        return cls(mesh.faces, len(mesh.vertices), **kwargs)
+
+    @property
+    def n_faces(self) -> int:
+        return self.faces.shape[0]
+
+    def __repr__(self) -> str:
+        return f"Topology(n_vertices={self.n_vertices}, n_faces={self.n_faces}, reorder={self.reorder!r})"
+
+    # -- internal order ----------------------------------------------------
+
+    @cached_property
+    def order(self) -> np.ndarray:
+        if self.reorder is None or self.n_vertices == 0:
+            return _frozen(np.arange(self.n_vertices, dtype=np.int32))
+        f = self.faces
+        rows = np.concatenate([f[:, 0], f[:, 1], f[:, 2]])
+        cols = np.concatenate([f[:, 1], f[:, 2], f[:, 0]])
+        graph = scipy.sparse.coo_matrix(
+            (np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(self.n_vertices,) * 2
+        ).tocsr()
+        graph = graph + graph.T  # symmetric adjacency, whatever the windings
+        order = scipy.sparse.csgraph.reverse_cuthill_mckee(graph.tocsr(), symmetric_mode=True)
+        return _frozen(order.astype(np.int32))
+
+    @property
+    def is_reordered(self) -> bool:
+        """True when the internal order differs from the caller's."""
+        return self.reorder is not None and not np.array_equal(self.order, np.arange(self.n_vertices))
+
+    @cached_property
+    def rank(self) -> np.ndarray:
+        rank = np.zeros(self.n_vertices, dtype=np.int32)
+        rank[self.order] = np.arange(self.n_vertices, dtype=np.int32)
+        return _frozen(rank)
+
+    @cached_property
+    def internal_faces(self) -> np.ndarray:
+        """(F, 3) int32: faces renumbered into the internal order and sorted
+        by their smallest vertex (so face reads follow vertex reads)."""
+        renumbered = self.rank[self.faces]
+        by_min_vertex = np.argsort(renumbered.min(axis=1), kind="stable")
+        return _frozen(np.ascontiguousarray(renumbered[by_min_vertex]))
+
+    # -- vertex -> corner CSR (internal order) -------------------------------
+
+    @cached_property
+    def _csr(self) -> tuple[np.ndarray, np.ndarray]:
+        vertex_of_corner = self.internal_faces.ravel()
+        counts = np.bincount(vertex_of_corner, minlength=self.n_vertices)
+        offsets = np.zeros(self.n_vertices + 1, dtype=np.int32)
+        np.cumsum(counts, out=offsets[1:])
+        # a stable sort keeps each row in increasing corner order: a fixed,
+        # documented gather order, hence bit-reproducible sums
+        corners = np.argsort(vertex_of_corner, kind="stable").astype(np.int32)
+        return _frozen(offsets), _frozen(corners)
+
+    @property
+    def csr_offsets(self) -> np.ndarray:
+        """(V + 1,) int32 row starts of the internal vertex -> corner CSR."""
+        return self._csr[0]
+
+    @property
+    def csr_corners(self) -> np.ndarray:
+        """(3F,) int32 corners ``f * 3 + k`` (internal faces), row by row."""
+        return self._csr[1]
+
+    # -- fused layout ----------------------------------------------------------
+
+    @cached_property
+    def _pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v_count = self.n_vertices
+        offsets, corners = self._csr
+        faces = self.internal_faces
+        f, k = np.divmod(corners, 3)
+        pairs = np.stack([faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]], axis=1).astype(np.int32)
+        owner = np.repeat(np.arange(v_count, dtype=np.int32), np.diff(offsets))
+        rank_in_row = np.arange(corners.size, dtype=np.int64) - offsets[owner]
+
+        slots = np.empty((SLOTS, v_count, 2), dtype=np.int32)  # every element set below
+        slots[:] = np.arange(v_count, dtype=np.int32)[None, :, None]  # (v, v): adds zero
+        in_slot = rank_in_row < SLOTS
+        slots[rank_in_row[in_slot], owner[in_slot]] = pairs[in_slot]
+
+        extra = ~in_slot
+        overflow_counts = np.bincount(owner[extra], minlength=v_count)
+        overflow_offsets = np.zeros(v_count + 1, dtype=np.int32)
+        np.cumsum(overflow_counts, out=overflow_offsets[1:])
+        overflow = np.ascontiguousarray(pairs[extra])  # already grouped by owner, in row order
+        return _frozen(slots.reshape(SLOTS * v_count, 2)), _frozen(overflow_offsets), _frozen(overflow)
+
+    @property
+    def slots(self) -> np.ndarray:
+        """(SLOTS * V, 2) int32 pairs (j, k); slot s of internal vertex v at row s * V + v."""
+        return self._pairs[0]
+
+    @property
+    def overflow_offsets(self) -> np.ndarray:
+        """(V + 1,) int32 row starts into ``overflow``."""
+        return self._pairs[1]
+
+    @property
+    def overflow(self) -> np.ndarray:
+        """(n_overflow, 2) int32 pairs beyond the first SLOTS of each vertex."""
+        return self._pairs[2]

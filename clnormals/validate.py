@@ -1,0 +1,124 @@
+"""The only place where user arrays are checked and coerced (DESIGN section 2).
+
+Every public function validates its arguments here once; the backends then
+trust what they are given.  Failures raise ``TypeError`` for a wrong kind of
+object or dtype and ``ValueError`` for a wrong shape or value, with a message
+that names the argument, what was expected and what was found.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+WEIGHTINGS = ("uniform", "area", "angle", "max")
+"""Vertex-normal weightings, DESIGN section 3.1; ``area`` is the default."""
+
+MAX_VERTICES = 2**31 - 1
+"""Vertex indices are int32 on the device."""
+
+MAX_COORDINATE = 2.0**29
+"""Largest accepted |coordinate| (~5.4e8).  Kernels square cross products of
+coordinate differences in float32 (max 3.4e38): with edges up to 2**30.8,
+|c|**2 stays below 2**124."""
+
+
+def weighting(value: str) -> str:
+    """Return ``value`` if it names a weighting, else raise ``ValueError``."""
+    if not isinstance(value, str):
+        raise TypeError(f"weighting must be a str, one of {WEIGHTINGS}; found {type(value).__name__}")
+    if value not in WEIGHTINGS:
+        raise ValueError(f"weighting must be one of {WEIGHTINGS}; found {value!r}")
+    return value
+
+
+def vertices(value, name: str = "vertices") -> np.ndarray:
+    """Coerce vertex positions.
+
+    Parameters
+    ----------
+    value : (V, 3) array_like of a real, non-boolean dtype
+    name : str, used in error messages
+
+    Returns
+    -------
+    (V, 3) float32, C-contiguous (a copy only when a conversion is needed).
+    The values must be finite after rounding to float32 and at most
+    ``MAX_COORDINATE`` in magnitude.
+    """
+    array = np.asarray(value)
+    if array.dtype == bool or not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
+        raise TypeError(f"{name} must hold real numbers; found dtype {array.dtype}")
+    if array.size == 0 and array.ndim == 1:
+        array = array.reshape(0, 3)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (V, 3); found shape {array.shape}")
+    if array.shape[0] > MAX_VERTICES:
+        raise ValueError(f"{name}: at most {MAX_VERTICES} vertices are supported; found {array.shape[0]}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        array = np.ascontiguousarray(array, dtype=np.float32)
+    # two whole-array reductions (NaN propagates through min/max) instead of
+    # per-row checks, which cost ~70 ms at 2M vertices; rows only on failure
+    low, high = (float(array.min()), float(array.max())) if array.size else (0.0, 0.0)
+    if not (np.isfinite(low) and np.isfinite(high)):
+        bad = ~np.isfinite(array).all(axis=1)
+        row = int(np.argmax(bad))
+        raise ValueError(
+            f"{name} must be finite in float32; row {row} is {array[row].tolist()} "
+            f"(found {int(bad.sum())} such rows)"
+        )
+    if max(-low, high) > MAX_COORDINATE:
+        row = int(np.argmax((np.abs(array) > MAX_COORDINATE).any(axis=1)))
+        raise ValueError(
+            f"{name} must satisfy |coordinate| <= {MAX_COORDINATE:.3g} (float32 products would overflow); "
+            f"row {row} is {array[row].tolist()}"
+        )
+    return array
+
+
+def faces(value, n_vertices: int, name: str = "faces") -> np.ndarray:
+    """Coerce triangle indices.
+
+    Parameters
+    ----------
+    value : (F, 3) array_like of an integer dtype (floats and bools are
+        refused, not cast); an empty sequence means no faces.
+    n_vertices : int, every index must lie in ``[0, n_vertices)``
+
+    Returns
+    -------
+    (F, 3) int32, C-contiguous.
+    """
+    array = np.asarray(value)
+    if array.size == 0 and array.ndim in (1, 2) and array.dtype != bool:
+        if array.ndim == 1 or array.shape[1] == 3:
+            return np.zeros((0, 3), dtype=np.int32)
+    if not np.issubdtype(array.dtype, np.integer) or array.dtype == bool:
+        raise TypeError(f"{name} must have an integer dtype; found dtype {array.dtype}")
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (F, 3); found shape {array.shape}")
+    if not 0 <= n_vertices <= MAX_VERTICES:
+        raise ValueError(f"n_vertices must be in [0, {MAX_VERTICES}]; found {n_vertices}")
+    if 3 * array.shape[0] > MAX_VERTICES:
+        raise ValueError(f"{name}: at most {MAX_VERTICES // 3} faces are supported; found {array.shape[0]}")
+    bad = ((array < 0) | (array >= n_vertices)).any(axis=1)
+    if bad.any():
+        face = int(np.argmax(bad))
+        raise ValueError(
+            f"{name} must index vertices in [0, {n_vertices}); face {face} is {array[face].tolist()} "
+            f"(found {int(bad.sum())} such faces)"
+        )
+    return np.ascontiguousarray(array, dtype=np.int32)
+
+
+def split_mesh(mesh_or_vertices, faces_or_topology):
+    """Accept ``(vertices, faces_or_topology)`` or ``(trimesh.Trimesh, None)``.
+
+    Returns the raw vertices and the faces or topology, still unvalidated.
+    """
+    if hasattr(mesh_or_vertices, "vertices") and hasattr(mesh_or_vertices, "faces"):
+        if faces_or_topology is not None:
+            raise TypeError("pass either a trimesh.Trimesh alone, or vertices and faces; found a mesh and faces")
+        return mesh_or_vertices.vertices, mesh_or_vertices.faces
+    if faces_or_topology is None:
+        raise TypeError("faces_or_topology is required unless a trimesh.Trimesh is given")
+    return mesh_or_vertices, faces_or_topology

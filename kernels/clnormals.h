@@ -1,0 +1,142 @@
+/* clnormals.h -- helpers shared by every clnormals kernel (OpenCL C 1.2).
+ *
+ * The host prepends this file to each kernel source (no -I include path, so
+ * the kernel cache key always covers it).  Required define:
+ *   CLN_WEIGHTING   0 uniform, 1 area, 2 angle, 3 max (DESIGN section 3.1)
+ */
+#ifndef CLNORMALS_H
+#define CLNORMALS_H
+
+/* No fused multiply-add contraction: with it, a x a = (ay*az - az*ay, ...)
+ * is fma(ay, az, -(az*ay)) = the rounding error of az*ay, not 0, and a face
+ * with a repeated index would get a random unit normal. */
+#pragma OPENCL FP_CONTRACT OFF
+
+#define CLN_UNIFORM 0
+#define CLN_AREA    1
+#define CLN_ANGLE   2
+#define CLN_MAX     3
+
+/* (n, 3) float arrays are packed: read them with vload3, never through a
+ * float3 pointer (float3 is 16-byte aligned, the array rows are 12 bytes). */
+inline float3 cln_load3(size_t row, __global const float *array)
+{
+    return vload3(row, array);
+}
+
+inline void cln_store3(float3 value, size_t row, __global float *array)
+{
+    vstore3(value, row, array);
+}
+
+/* Unit vector along s, or (0, 0, 0) when s is zero.  s is first divided by
+ * its largest component so that dot(s, s) can neither overflow nor
+ * underflow: no NaN or Inf can come out of a finite s. */
+inline float3 cln_safe_normalize(float3 s)
+{
+    float m = fmax(fabs(s.x), fmax(fabs(s.y), fabs(s.z)));
+    if (!(m > 0.0f))
+        return (float3)(0.0f, 0.0f, 0.0f);
+    s *= 1.0f / m;
+    return s * rsqrt(dot(s, s));
+}
+
+/* Position arrays come in two layouts, chosen by CLN_PACKED_POSITIONS:
+ * 1: (V * 3) packed floats (the caller's array), 0: (V,) float4 (padded
+ * internal copy).  CLN_LOAD_XYZ reads one row into three scalars: PoCL 3.0's
+ * vectorizer widens scalar code, not float3 maths (2x measured here). */
+#ifdef CLN_PACKED_POSITIONS
+#if CLN_PACKED_POSITIONS
+#define CLN_POSITIONS __global const float *
+#define CLN_POSITION(p, i) cln_load3((i), (p))
+#define CLN_LOAD_XYZ(p, i, X, Y, Z) \
+    { int o_ = 3 * (i); X = (p)[o_]; Y = (p)[o_ + 1]; Z = (p)[o_ + 2]; }
+#else
+#define CLN_POSITIONS __global const float4 *
+#define CLN_POSITION(p, i) ((p)[(i)].xyz)
+#define CLN_LOAD_XYZ(p, i, X, Y, Z) \
+    { float4 q_ = (p)[(i)]; X = q_.x; Y = q_.y; Z = q_.z; }
+#endif
+#endif
+
+/* atan2(y, x) for y >= 0, in [0, pi], branch-free (vectorizes; PoCL's
+ * atan2 costs ~20 ns a call here).  Octant reduction to t in [0, 1], then
+ * to |t'| <= tan(pi/8), then the odd polynomial of Cephes' atanf (S. L.
+ * Moshier, Cephes Math Library 2.2: "relative error 1.9e-7" on IEEE floats).
+ * atan2(0, x) = 0 for x >= 0 and pi for x < 0, like atan2; (0, 0) gives 0. */
+inline float cln_atan2_nonneg(float y, float x)
+{
+    float ax = x < 0.0f ? -x : x;                       /* ternaries, not fabs/fmax: */
+    float hi = y > ax ? y : ax, lo = y > ax ? ax : y;   /* builtins stop PoCL 3.0's vectorizer */
+    float t = hi > 0.0f ? lo / hi : 0.0f;               /* in [0, 1] */
+    bool above_pi8 = t > 0.41421356f;                   /* tan(pi/8) */
+    float u = above_pi8 ? (t - 1.0f) / (t + 1.0f) : t;
+    float z = u * u;
+    float r = (((8.05374449538e-2f * z - 1.38776856032e-1f) * z + 1.99777106478e-1f) * z
+               - 3.33329491539e-1f) * z * u + u;
+    r += above_pi8 ? 0.78539816f : 0.0f;                /* atan(t), t in [0, 1] */
+    r = y > ax ? 1.57079633f - r : r;                   /* atan(y / |x|) */
+    return x < 0.0f ? 3.14159265f - r : r;
+}
+
+/* Add w * n_f to (*sx, *sy, *sz) for the corner whose two edges are
+ * a = p[k+1] - p[k] and b = p[k+2] - p[k]; c = a x b is the face's
+ * unnormalized normal.  A zero-area face (c == 0) adds exactly zero for
+ * every weighting.
+ *   uniform  n_f
+ *   area     c = 2 A_f n_f      (the factor 2 does not change a direction)
+ *   angle    theta n_f, theta = atan2(|a x b|, a . b)
+ *   max      sin(theta) / (|a| |b|) n_f = c / (|a|^2 |b|^2)
+ * Scalar and rsqrt-based on purpose: PoCL 3.0 vectorizes neither float3
+ * maths nor sqrt.  Precondition: |c|^2 fits a float, i.e. edges within
+ * ~[1e-9, 1e9] (validate.MAX_COORDINATE); a smaller face counts as zero-area. */
+inline void cln_add_corner(float ax, float ay, float az, float bx, float by, float bz,
+                           float *sx, float *sy, float *sz)
+{
+    float cx = ay * bz - az * by;
+    float cy = az * bx - ax * bz;
+    float cz = ax * by - ay * bx;
+#if CLN_WEIGHTING == CLN_AREA
+    float scale = 1.0f;
+#else
+    float cc = cx * cx + cy * cy + cz * cz;
+    float inv_len_c = rsqrt(cc);
+#if CLN_WEIGHTING == CLN_UNIFORM
+    float scale = inv_len_c;
+#elif CLN_WEIGHTING == CLN_ANGLE
+    float scale = cln_atan2_nonneg(cc * inv_len_c, ax * bx + ay * by + az * bz) * inv_len_c;
+#elif CLN_WEIGHTING == CLN_MAX
+    /* two rsqrt rather than one of |a|^2 |b|^2, which overflows sooner */
+    float inv_ab = rsqrt(ax * ax + ay * ay + az * az) * rsqrt(bx * bx + by * by + bz * bz);
+    float scale = inv_ab * inv_ab;
+#else
+#error "CLN_WEIGHTING must be 0 (uniform), 1 (area), 2 (angle) or 3 (max)"
+#endif
+    scale = cc > 0.0f ? scale : 0.0f;
+#endif
+    *sx += scale * cx;
+    *sy += scale * cy;
+    *sz += scale * cz;
+}
+
+/* Store normalize(s), or (0, 0, 0) when s is zero, as row `row` of a packed
+ * (n, 3) array.  Rescales by the largest component only when |s|^2 would
+ * leave the normal float range (rare; always rescaling costs ~30% here). */
+inline void cln_store_unit(float sx, float sy, float sz, size_t row, __global float *array)
+{
+    float d = sx * sx + sy * sy + sz * sz;
+    if (!(d > 1e-30f && d < 1e30f)) {
+        float m = fmax(fabs(sx), fmax(fabs(sy), fabs(sz)));
+        float inv_m = m > 0.0f ? 1.0f / m : 0.0f;
+        sx *= inv_m;
+        sy *= inv_m;
+        sz *= inv_m;
+        d = sx * sx + sy * sy + sz * sz;
+    }
+    float r = d > 0.0f ? rsqrt(d) : 0.0f;
+    array[3 * row] = sx * r;
+    array[3 * row + 1] = sy * r;
+    array[3 * row + 2] = sz * r;
+}
+
+#endif /* CLNORMALS_H */

@@ -1,0 +1,56 @@
+/* face_normals -- per face: unit normal, area and (optionally) the three
+ * corner weights of the chosen weighting.
+ *
+ * Defines: CLN_WEIGHTING (see clnormals.h); CLN_PACKED_POSITIONS 1 when
+ * positions are (V * 3) packed floats, 0 when they are (V,) float4.
+ *
+ * One work-item per face f (global size may exceed n_faces).
+ * inputs   positions       see CLN_PACKED_POSITIONS
+ *          faces           (F * 3) int, counter-clockwise, indices in [0, V)
+ * outputs  normals         (F * 3) float: c / |c|, c = (p1 - p0) x (p2 - p0);
+ *                          (0, 0, 0) for a zero-area face
+ *          areas           (F,) float: |c| / 2
+ *          corner_weights  (F * 3) float, written only for the angle and max
+ *                          weightings (angle theta_k, or sin theta_k /
+ *                          (|a| |b|)); 0 at every corner of a zero-area face
+ */
+#ifndef CLN_PACKED_POSITIONS
+#error "define CLN_PACKED_POSITIONS (1: packed float xyz, 0: float4)"
+#endif
+
+__kernel void face_normals(CLN_POSITIONS positions,
+                           __global const int *faces,
+                           // outputs
+                           __global float *normals,
+                           __global float *areas,
+                           __global float *corner_weights,
+                           const int n_faces)
+{
+    int f = get_global_id(0);
+    if (f >= n_faces)
+        return;
+    float3 p0 = CLN_POSITION(positions, faces[3 * f + 0]);
+    float3 p1 = CLN_POSITION(positions, faces[3 * f + 1]);
+    float3 p2 = CLN_POSITION(positions, faces[3 * f + 2]);
+    float3 c = cross(p1 - p0, p2 - p0);
+    float len_c = length(c);
+    bool degenerate = !(len_c > 0.0f);
+    cln_store3(degenerate ? (float3)(0.0f) : c * (1.0f / len_c), f, normals);
+    areas[f] = 0.5f * len_c;
+
+#if CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX
+    float3 e01 = p1 - p0, e12 = p2 - p1, e20 = p0 - p2;
+    float3 w;
+#if CLN_WEIGHTING == CLN_ANGLE
+    /* corner k: a = p[k+1] - p[k], b = p[k+2] - p[k]; |a x b| = |c| */
+    w = (float3)(cln_atan2_nonneg(len_c, -dot(e01, e20)),
+                 cln_atan2_nonneg(len_c, -dot(e12, e01)),
+                 cln_atan2_nonneg(len_c, -dot(e20, e12)));
+#else
+    float l01 = length(e01), l12 = length(e12), l20 = length(e20);
+    float3 ab = (float3)(l01 * l20, l12 * l01, l20 * l12);
+    w = ((float3)(len_c) / ab) / ab;
+#endif
+    cln_store3(degenerate ? (float3)(0.0f) : w, f, corner_weights);
+#endif
+}

@@ -1,0 +1,101 @@
+/* vertex_normals -- smooth per-vertex normals, two ways (DESIGN 3.1).
+ * Both are gathers in an order fixed by the topology: no atomics, the same
+ * input always gives the same bits.  Both read and write the topology's
+ * internal vertex order (restore_order.cl maps the result back when that
+ * order is not the caller's).
+ *
+ * Defines: CLN_WEIGHTING (clnormals.h); CLN_PACKED_POSITIONS (clnormals.h,
+ * used by vertex_normals_fused); CLN_SLOTS, the number of fixed adjacency
+ * slots per vertex.
+ *
+ * A vertex with no contributing face (isolated, or only zero-area faces, or
+ * contributions that cancel exactly) gets (0, 0, 0); every other vertex a
+ * unit vector.
+ */
+#ifndef CLN_SLOTS
+#error "define CLN_SLOTS (fixed adjacency slots per vertex, e.g. 6)"
+#endif
+#ifndef CLN_PACKED_POSITIONS
+#error "define CLN_PACKED_POSITIONS (1: packed float xyz, 0: float4)"
+#endif
+
+/* vertex_normals_gather -- second stage after face_normals.
+ * One work-item per internal vertex v (global size may exceed n_vertices).
+ * inputs   face_normals    (F * 3) float, from face_normals
+ *          face_areas      (F,) float, from face_normals (area weighting)
+ *          corner_weights  (F * 3) float, from face_normals (angle, max)
+ *          offsets         (V + 1,) int, CSR row starts, offsets[V] = 3F
+ *          corners         (3F,) int, f * 3 + k for each corner at v
+ * outputs  normals         (V * 3) float, internal order
+ */
+__kernel void vertex_normals_gather(__global const float *face_normals,
+                                    __global const float *face_areas,
+                                    __global const float *corner_weights,
+                                    __global const int *offsets,
+                                    __global const int *corners,
+                                    // outputs
+                                    __global float *normals,
+                                    const int n_vertices)
+{
+    int v = get_global_id(0);
+    if (v >= n_vertices)
+        return;
+    float3 sum = (float3)(0.0f);
+    int end = offsets[v + 1];
+    for (int e = offsets[v]; e < end; ++e) {
+        int corner = corners[e];
+        int f = corner / 3;
+        float3 n = cln_load3(f, face_normals);
+#if CLN_WEIGHTING == CLN_UNIFORM
+        sum += n;
+#elif CLN_WEIGHTING == CLN_AREA
+        sum += face_areas[f] * n;
+#else
+        sum += corner_weights[corner] * n;
+#endif
+    }
+    cln_store3(cln_safe_normalize(sum), v, normals);
+}
+
+/* vertex_normals_fused -- one pass, no face buffer: each incidence of v in
+ * a face (v, j, k) (rotated so that v comes first, winding kept) is stored
+ * as the pair (j, k), and the face's cross product is recomputed as
+ * (p_j - p_v) x (p_k - p_v).  The first CLN_SLOTS incidences of every
+ * vertex sit in column-major fixed slots, the rest in an overflow CSR.
+ * One work-item per internal vertex v (global size may exceed n_vertices).
+ * inputs   positions         internal order, layout per CLN_PACKED_POSITIONS
+ *          slots             (CLN_SLOTS * V,) int2, slot s of v at s * V + v;
+ *                            an unused slot holds (v, v), which adds zero
+ *          overflow_offsets  (V + 1,) int, CSR row starts into overflow
+ *          overflow          (n_overflow,) int2 pairs beyond the slots
+ * outputs  normals           (V * 3) float, internal order
+ */
+__kernel void vertex_normals_fused(CLN_POSITIONS positions,
+                                   __global const int2 *slots,
+                                   __global const int *overflow_offsets,
+                                   __global const int2 *overflow,
+                                   // outputs
+                                   __global float *normals,
+                                   const int n_vertices)
+{
+    int v = get_global_id(0);
+    if (v >= n_vertices)
+        return;
+    float px, py, pz, jx, jy, jz, kx, ky, kz;
+    float sx = 0.0f, sy = 0.0f, sz = 0.0f;
+    CLN_LOAD_XYZ(positions, v, px, py, pz);
+    for (int s = 0; s < CLN_SLOTS; ++s) {
+        int2 jk = slots[s * n_vertices + v];
+        CLN_LOAD_XYZ(positions, jk.x, jx, jy, jz);
+        CLN_LOAD_XYZ(positions, jk.y, kx, ky, kz);
+        cln_add_corner(jx - px, jy - py, jz - pz, kx - px, ky - py, kz - pz, &sx, &sy, &sz);
+    }
+    int end = overflow_offsets[v + 1];
+    for (int e = overflow_offsets[v]; e < end; ++e) {
+        int2 jk = overflow[e];
+        CLN_LOAD_XYZ(positions, jk.x, jx, jy, jz);
+        CLN_LOAD_XYZ(positions, jk.y, kx, ky, kz);
+        cln_add_corner(jx - px, jy - py, jz - pz, kx - px, ky - py, kz - pz, &sx, &sy, &sz);
+    }
+    cln_store_unit(sx, sy, sz, v, normals);
+}

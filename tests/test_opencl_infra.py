@@ -1,0 +1,101 @@
+"""The OpenCL plumbing: device choice, kernel lookup, program and topology
+caches, build errors, poisoning, and the no-device error."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pyopencl as cl
+import pytest
+
+import clnormals
+from clnormals.opencl import buffers, context, programs
+from clnormals.opencl.device_topology import DeviceTopology
+
+from .conftest import procedural_mesh
+
+
+def fake_device(kind, platform_name, platform_version):
+    return SimpleNamespace(type=kind, platform=SimpleNamespace(name=platform_name, version=platform_version))
+
+
+POCL_30 = ("Portable Computing Language", "OpenCL 3.0 PoCL 3.0-rc2  Linux, Release")
+POCL_31 = ("Portable Computing Language", "OpenCL 3.0 PoCL 3.1+debian  Linux, None+Asserts")
+NVIDIA = ("NVIDIA CUDA", "OpenCL 3.0 CUDA 12.4")
+
+
+def test_device_choice_prefers_gpu_then_newest_pocl(monkeypatch):
+    cpu30 = fake_device(cl.device_type.CPU, *POCL_30)
+    cpu31 = fake_device(cl.device_type.CPU, *POCL_31)
+    gpu = fake_device(cl.device_type.GPU, *NVIDIA)
+    monkeypatch.setattr(context, "all_devices", lambda: [cpu30, cpu31, gpu])
+    choice = context.choose_device()
+    assert choice.device is gpu and "GPU" in choice.reason
+    monkeypatch.setattr(context, "all_devices", lambda: [cpu30, cpu31])
+    choice = context.choose_device()
+    assert choice.device is cpu31 and "newest PoCL (3.1)" in choice.reason
+
+
+def test_default_queue_is_pocl_here(queue):
+    assert isinstance(queue, cl.CommandQueue)
+    assert context.default_reason()
+    assert context.default_queue() is queue
+
+
+def test_no_platform_error_explains_what_to_do(monkeypatch):
+    def no_platforms():
+        raise cl.LogicError("clGetPlatformIDs failed: PLATFORM_NOT_FOUND_KHR")
+
+    monkeypatch.setattr(cl, "get_platforms", no_platforms)
+    with pytest.raises(context.NoDeviceError, match=r"pocl-binary-distribution.*backend=\"numpy\""):
+        context.choose_device()
+
+
+def test_kernel_dir_and_override(tmp_path, monkeypatch):
+    assert (programs.kernel_dir() / "vertex_normals.cl").is_file()
+    (tmp_path / programs.HEADER).write_text("")
+    monkeypatch.setenv("CLNORMALS_KERNEL_DIR", str(tmp_path))
+    assert programs.kernel_dir() == tmp_path
+
+
+def test_build_error_carries_log(tmp_path, monkeypatch, queue):
+    (tmp_path / programs.HEADER).write_text("")
+    (tmp_path / "broken.cl").write_text("__kernel void broken(__global float *x) { x[0] = undefined_name; }\n")
+    monkeypatch.setenv("CLNORMALS_KERNEL_DIR", str(tmp_path))
+    with pytest.raises(programs.KernelBuildError, match=r"(?s)building broken.cl with -DX=1 failed on .*undefined_name"):
+        programs.kernels(queue.context, "broken.cl", ("broken",), X=1)
+
+
+def test_programs_and_kernels_are_built_once(queue):
+    first = programs.kernels(queue.context, "restore_order.cl", ("restore_order",))
+    again = programs.kernels(queue.context, "restore_order.cl", ("restore_order",))
+    assert first is again and first["restore_order"] is again["restore_order"]
+
+
+def test_topology_uploaded_once_per_context(queue):
+    vertices, faces = procedural_mesh(500)
+    topology = clnormals.Topology(faces, len(vertices), reorder="rcm")
+    clnormals.vertex_normals(vertices, topology, queue=queue)
+    device = DeviceTopology.of(topology, queue.context)
+    slots = device.constant("slots")
+    clnormals.vertex_normals(vertices * 2, topology, queue=queue)
+    assert DeviceTopology.of(topology, queue.context) is device and device.constant("slots") is slots
+
+
+def test_poison_fills_nan(queue):
+    buffer = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 64)
+    buffers.poison(queue, buffer, 64)
+    host = np.zeros(16, np.float32)
+    cl.enqueue_copy(queue, host, buffer)
+    assert np.isnan(host).all()
+
+
+def test_poisoned_output_catches_unwritten_rows(queue, monkeypatch):
+    """If a kernel skipped rows, the poisoned output would show NaN: check
+    that the harness itself detects it by launching over too few items."""
+    vertices, faces = procedural_mesh(200)
+    topology = clnormals.Topology(faces, len(vertices), reorder=None)
+    monkeypatch.setattr(buffers, "global_size", lambda n: (64,))  # fewer work-items than vertices
+    normals = clnormals.vertex_normals(vertices, topology, queue=queue)
+    assert np.isnan(normals[64:]).all() and np.isfinite(normals[:64]).all()

@@ -1,0 +1,103 @@
+"""Every bad input of DESIGN section 2 is refused with the right type and a
+message that names the argument, the expectation and what was found."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+import clnormals
+from clnormals import validate
+
+TRIANGLE_V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+TRIANGLE_F = np.array([[0, 1, 2]])
+
+
+@pytest.mark.parametrize("backend", clnormals.BACKENDS)
+@pytest.mark.parametrize(
+    ("vertices", "error", "message"),
+    [
+        (np.zeros((3, 2)), ValueError, r"vertices must have shape \(V, 3\); found shape \(3, 2\)"),
+        (np.zeros((3, 3, 1)), ValueError, r"found shape \(3, 3, 1\)"),
+        (np.zeros(9), ValueError, r"found shape \(9,\)"),
+        (np.zeros((3, 3), bool), TypeError, "vertices must hold real numbers; found dtype bool"),
+        (np.zeros((3, 3), complex), TypeError, "found dtype complex128"),
+        (np.array([["a", "b", "c"]] * 3), TypeError, "found dtype <U1"),
+        (np.array([[0, 0, 0], [1, np.nan, 0], [0, 1, 0]]), ValueError, r"finite in float32; row 1 is \[1.0, nan, 0.0\]"),
+        (np.array([[0, 0, 0], [1, 0, 0], [0, 1, np.inf]]), ValueError, "row 2"),
+        (np.array([[0, 0, 0], [1e39, 0, 0], [0, 1, 0]]), ValueError, "finite in float32; row 1"),  # inf after rounding
+        (np.array([[0, 0, 0], [1e10, 0, 0], [0, 1, 0]]), ValueError, r"\|coordinate\| <= .*row 1"),
+    ],
+)
+def test_bad_vertices(vertices, error, message, backend):
+    with pytest.raises(error, match=message):
+        clnormals.vertex_normals(vertices, TRIANGLE_F, backend=backend)
+
+
+@pytest.mark.parametrize("backend", clnormals.BACKENDS)
+@pytest.mark.parametrize(
+    ("faces", "error", "message"),
+    [
+        (np.array([[0.0, 1.0, 2.0]]), TypeError, "faces must have an integer dtype; found dtype float64"),
+        (np.array([[True, False, True]]), TypeError, "found dtype bool"),
+        (np.array([[0, 1, 2, 0]]), ValueError, r"faces must have shape \(F, 3\); found shape \(1, 4\)"),
+        (np.array([0, 1, 2]), ValueError, r"found shape \(3,\)"),
+        (np.array([[0, 1, 2], [0, 1, 2], [0, -1, 2]]), ValueError, r"\[0, 3\); face 2 is \[0, -1, 2\]"),
+        (np.array([[0, 1, 2], [3, 1, 2], [4, 1, 2]]), ValueError, r"face 1 is \[3, 1, 2\] \(found 2 such faces\)"),
+    ],
+)
+def test_bad_faces(faces, error, message, backend):
+    with pytest.raises(error, match=message):
+        clnormals.vertex_normals(TRIANGLE_V, faces, backend=backend)
+
+
+def test_bad_faces_in_topology_and_face_normals():
+    with pytest.raises(ValueError, match="face 0 is"):
+        clnormals.Topology([[0, 1, 5]], 3)
+    with pytest.raises(TypeError, match="integer dtype"):
+        clnormals.face_normals(TRIANGLE_V, TRIANGLE_F.astype(float))
+
+
+def test_bad_options():
+    with pytest.raises(ValueError, match=r"weighting must be one of \('uniform', 'area', 'angle', 'max'\); found 'areas'"):
+        clnormals.vertex_normals(TRIANGLE_V, TRIANGLE_F, weighting="areas")
+    with pytest.raises(TypeError, match="weighting must be a str"):
+        clnormals.vertex_normals(TRIANGLE_V, TRIANGLE_F, weighting=1)
+    with pytest.raises(ValueError, match=r"backend must be one of \('opencl', 'numpy'\); found 'cuda'"):
+        clnormals.vertex_normals(TRIANGLE_V, TRIANGLE_F, backend="cuda")
+    with pytest.raises(ValueError, match="method must be one of"):
+        clnormals.vertex_normals(TRIANGLE_V, TRIANGLE_F, method="atomic")
+    with pytest.raises(ValueError, match="reorder must be one of"):
+        clnormals.Topology(TRIANGLE_F, 3, reorder="morton")
+
+
+def test_topology_size_mismatch():
+    topology = clnormals.Topology(TRIANGLE_F, 4)
+    with pytest.raises(ValueError, match="vertices has 3 rows but the topology was built for 4 vertices"):
+        clnormals.vertex_normals(TRIANGLE_V, topology)
+
+
+def test_mesh_argument_forms():
+    mesh = trimesh.Trimesh(TRIANGLE_V, TRIANGLE_F, process=False)
+    with pytest.raises(TypeError, match="either a trimesh.Trimesh alone"):
+        clnormals.vertex_normals(mesh, TRIANGLE_F)
+    with pytest.raises(TypeError, match="faces_or_topology is required"):
+        clnormals.vertex_normals(TRIANGLE_V)
+
+
+@pytest.mark.parametrize("backend", clnormals.BACKENDS)
+def test_empty_meshes_are_valid(backend):
+    assert clnormals.vertex_normals(np.zeros((0, 3)), np.zeros((0, 3), int), backend=backend).shape == (0, 3)
+    assert clnormals.vertex_normals([], [], backend=backend).shape == (0, 3)
+    lone = clnormals.vertex_normals(TRIANGLE_V, np.zeros((0, 3), np.int32), backend=backend)
+    assert lone.dtype == np.float32 and np.all(lone == 0)
+    assert clnormals.face_normals(TRIANGLE_V, [], backend=backend).shape == (0, 3)
+
+
+def test_coercion_keeps_values():
+    vertices = validate.vertices(np.arange(9, dtype=np.int16).reshape(3, 3).T)  # non-contiguous ints
+    assert vertices.dtype == np.float32 and vertices.flags.c_contiguous
+    assert vertices.tolist() == [[0, 3, 6], [1, 4, 7], [2, 5, 8]]
+    faces = validate.faces(np.array([[0, 1, 2]], np.uint64), 3)
+    assert faces.dtype == np.int32 and faces.tolist() == [[0, 1, 2]]

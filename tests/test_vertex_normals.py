@@ -1,0 +1,184 @@
+"""OpenCL vertex normals: analytic truths, invariants, and agreement with the
+float64 reference on procedural, random and real meshes (outputs poisoned)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+import clnormals
+from clnormals import reference
+
+from .conftest import (
+    REAL_MESHES,
+    angles_deg,
+    assert_matches_reference,
+    assert_unit_or_zero,
+    load_real_mesh,
+    procedural_mesh,
+)
+
+WEIGHTINGS = clnormals.WEIGHTINGS
+LAYOUTS = [("fused", None), ("fused", "rcm"), ("gather", None), ("gather", "rcm")]
+
+
+def opencl_normals(vertices, faces, weighting, method="fused", reorder=None, queue=None):
+    topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
+    return clnormals.vertex_normals(vertices, topology, weighting=weighting, method=method, queue=queue)
+
+
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_icosphere_normals_are_unit_positions(weighting, method, reorder, queue):
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    vertices = sphere.vertices.astype(np.float32)
+    normals = opencl_normals(vertices, sphere.faces, weighting, method, reorder, queue)
+    truth = vertices / np.linalg.norm(vertices, axis=1, keepdims=True)
+    expected = assert_matches_reference(normals, vertices, sphere.faces, weighting)
+    # no further from the truth than the reference's own discretization error (Max's is 0)
+    assert angles_deg(normals, truth).max() <= angles_deg(expected, truth).max() + 1e-3
+
+
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+def test_cube_corners(method, reorder, queue):
+    box = trimesh.creation.box()
+    normals = opencl_normals(box.vertices.astype(np.float32), box.faces, "angle", method, reorder, queue)
+    assert np.allclose(normals, np.sign(box.vertices) / np.sqrt(3), atol=1e-6)
+
+
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_flipped_triangle(weighting, method, reorder, queue):
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    up = opencl_normals(vertices, [[0, 1, 2]], weighting, method, reorder, queue)
+    down = opencl_normals(vertices, [[0, 2, 1]], weighting, method, reorder, queue)
+    assert np.array_equal(up, np.tile(np.float32([0, 0, 1]), (3, 1)))
+    assert np.array_equal(down, np.tile(np.float32([0, 0, -1]), (3, 1)))
+
+
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_degenerate_faces_and_isolated_vertices(weighting, method, reorder, queue):
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 0, 0], [5, 5, 5], [3, 3, 3]], np.float32)
+    faces = [[0, 1, 2], [0, 1, 3], [1, 1, 2], [5, 5, 5]]  # collinear, repeated index, a point
+    normals = opencl_normals(vertices, faces, weighting, method, reorder, queue)
+    assert np.array_equal(normals[:3], np.tile(np.float32([0, 0, 1]), (3, 1)))
+    assert np.array_equal(normals[3:], np.zeros((3, 3), np.float32))
+
+
+@pytest.mark.parametrize("n_faces", [1, 2, 13, 511, 100003])
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_procedural_meshes_of_odd_sizes(n_faces, weighting, method, reorder, queue):
+    vertices, faces = procedural_mesh(n_faces, seed=n_faces)
+    normals = opencl_normals(vertices, faces, weighting, method, reorder, queue)
+    assert_matches_reference(normals, vertices, faces, weighting)
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_seed_oracle(weighting, queue):
+    vertices, faces = procedural_mesh(80, seed=3)
+    normals = clnormals.vertex_normals(vertices, faces, weighting=weighting, queue=queue)
+    expected = reference.seed_vertex_normals(vertices.astype(np.float64), faces, weighting)
+    assert angles_deg(normals, expected).max() < 1e-3
+    assert np.array_equal(normals == 0, expected == 0)
+
+
+@st.composite
+def random_meshes(draw):
+    """Random vertices (small integers, so degeneracies are exact in float32,
+    or floats) and faces with repeated indices, duplicated faces and isolated
+    vertices."""
+    n_vertices = draw(st.integers(1, 40))
+    if draw(st.booleans()):
+        elements = st.integers(-4, 4).map(float)
+    else:
+        elements = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False, width=32)
+    vertices = draw(hnp.arrays(np.float32, (n_vertices, 3), elements=elements))
+    faces = draw(hnp.arrays(np.int64, (draw(st.integers(0, 80)), 3), elements=st.integers(0, n_vertices - 1)))
+    if len(faces) and draw(st.booleans()):
+        faces = np.concatenate([faces, faces[: len(faces) // 2]])  # duplicated faces
+    return vertices, faces
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(mesh=random_meshes(), weighting=st.sampled_from(WEIGHTINGS), layout=st.sampled_from(LAYOUTS))
+def test_random_meshes_match_reference(mesh, weighting, layout):
+    vertices, faces = mesh
+    method, reorder = layout
+    normals = opencl_normals(vertices, faces, weighting, method, reorder)
+    assert_matches_reference(normals, vertices, faces, weighting)
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_rotation_equivariance(weighting, queue):
+    vertices, faces = procedural_mesh(5000, seed=7)
+    rotation, _ = np.linalg.qr(np.random.default_rng(1).standard_normal((3, 3)))
+    rotation *= np.sign(np.linalg.det(rotation))  # a proper rotation keeps windings
+    rotated = (vertices.astype(np.float64) @ rotation.T).astype(np.float32)
+    kappa = reference.condition_numbers(vertices, faces, weighting)
+    good = kappa <= 100
+    before = clnormals.vertex_normals(vertices, faces, weighting=weighting, queue=queue)
+    after = clnormals.vertex_normals(rotated, faces, weighting=weighting, queue=queue)
+    assert angles_deg(after[good], before[good] @ rotation.T).max() < 0.01
+
+
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+def test_face_and_vertex_order_independence(method, reorder, queue):
+    vertices, faces = procedural_mesh(3000, seed=11)
+    rng = np.random.default_rng(2)
+    base = opencl_normals(vertices, faces, "area", method, reorder, queue)
+    shuffled_faces = opencl_normals(vertices, faces[rng.permutation(len(faces))], "area", method, reorder, queue)
+    assert angles_deg(shuffled_faces, base).max() < 1e-3
+    perm = rng.permutation(len(vertices))
+    inverse = np.argsort(perm)
+    renumbered = opencl_normals(vertices[perm], inverse[faces], "area", method, reorder, queue)
+    assert angles_deg(renumbered[inverse], base).max() < 1e-3
+
+
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+def test_same_input_same_bits(method, reorder, queue):
+    vertices, faces = procedural_mesh(20000, seed=5)
+    topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
+    first = clnormals.vertex_normals(vertices, topology, method=method, weighting="angle", queue=queue)
+    for _ in range(3):
+        again = clnormals.vertex_normals(vertices, topology, method=method, weighting="angle", queue=queue)
+        assert again.tobytes() == first.tobytes()
+        assert again is not first  # every call returns a fresh array
+
+
+@pytest.mark.parametrize("name", REAL_MESHES or ["(no meshes)"])
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_real_meshes(name, weighting, queue):
+    mesh = load_real_mesh(name)
+    vertices = mesh.vertices.astype(np.float32)
+    for method, reorder in LAYOUTS:
+        normals = opencl_normals(vertices, mesh.faces, weighting, method, reorder, queue)
+        assert_matches_reference(normals, vertices, mesh.faces, weighting)
+
+
+def test_trimesh_input_and_numpy_backend(queue):
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    opencl = clnormals.vertex_normals(mesh, queue=queue)
+    numpy = clnormals.vertex_normals(mesh, backend="numpy")
+    assert numpy.dtype == np.float32
+    assert_unit_or_zero(numpy)
+    assert angles_deg(opencl, numpy).max() < 1e-3
+
+
+def test_face_normals_match_reference(queue):
+    vertices, faces = procedural_mesh(1001, seed=2)
+    faces = faces.copy()
+    faces[5] = [3, 3, 4]
+    normals, areas = clnormals.face_normals(vertices, faces, queue=queue, return_areas=True)
+    expected, expected_areas = reference.face_normals(vertices.astype(np.float64), faces)
+    assert_unit_or_zero(normals)
+    assert np.array_equal(normals[5], np.zeros(3, np.float32)) and areas[5] == 0
+    assert angles_deg(np.delete(normals, 5, 0), np.delete(expected, 5, 0)).max() < 1e-3
+    assert np.allclose(areas, expected_areas, rtol=1e-5, atol=0)
+    numpy_normals = clnormals.face_normals(vertices, faces, backend="numpy")
+    assert numpy_normals.dtype == np.float32 and np.allclose(numpy_normals, normals, atol=1e-5)
