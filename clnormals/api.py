@@ -77,8 +77,15 @@ def face_normals(vertices, faces=None, *, backend: str = "opencl", queue=None, r
     return (normals, areas) if return_areas else normals
 
 
-def vertex_normals(vertices, faces_or_topology=None, *, weighting: str = "area", backend: str = "opencl",
-                   queue=None, method: str = "fused") -> np.ndarray:
+def vertex_normals(
+    vertices,
+    faces_or_topology=None,
+    *,
+    weighting: str = "area",
+    backend: str = "opencl",
+    queue=None,
+    method: str = "fused",
+) -> np.ndarray:
     """Smooth per-vertex normals ``N_v = normalize(sum_{corners at v} w n_f)``.
 
     Parameters

@@ -157,12 +157,14 @@ def seed_vertex_normals(vertices, faces, weighting: str = "uniform") -> np.ndarr
                 length = math.sqrt(dot(c, c))
                 if length == 0.0:
                     continue  # zero-area triangles contribute nothing
-                weight = {
-                    "uniform": lambda: 1.0,
-                    "area": lambda: length / 2.0,
-                    "angle": lambda: math.atan2(length, dot(a, b)),
-                    "max": lambda: length / (dot(a, a) * dot(b, b)),
-                }[weighting]()
+                if weighting == "uniform":
+                    weight = 1.0
+                elif weighting == "area":
+                    weight = length / 2.0
+                elif weighting == "angle":
+                    weight = math.atan2(length, dot(a, b))
+                else:  # max
+                    weight = length / (dot(a, a) * dot(b, b))
                 for axis in range(3):
                     total[axis] += weight * c[axis] / length
         norm = math.sqrt(dot(total, total))

@@ -176,3 +176,28 @@ class Topology:
     def overflow(self) -> np.ndarray:
         """(n_overflow, 2) int32 pairs beyond the first SLOTS of each vertex."""
         return self._pairs[2]
+
+
+def reorder_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Renumber a mesh once in reverse Cuthill-McKee order, for locality.
+
+    Kernels gather each vertex's neighbours; when neighbours sit close in
+    memory that is faster (see benchmarks/vertex_normals.py).  Unlike
+    ``Topology(reorder="rcm")`` this costs nothing per call afterwards: keep
+    the renumbered mesh, and map back with ``order`` if ever needed.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float array_like
+    faces : (F, 3) int array_like
+
+    Returns
+    -------
+    new_vertices : (V, 3), ``vertices[order]`` (dtype kept)
+    new_faces : (F, 3) int32, the same triangles (windings kept), renumbered
+        and sorted by their smallest vertex
+    order : (V,) int32, ``new_vertices[i] = vertices[order[i]]``
+    """
+    vertices = np.asarray(vertices)
+    topology = Topology(faces, len(vertices), reorder="rcm")
+    return vertices[topology.order], np.array(topology.internal_faces), np.array(topology.order)

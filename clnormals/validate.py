@@ -63,8 +63,7 @@ def vertices(value, name: str = "vertices") -> np.ndarray:
         bad = ~np.isfinite(array).all(axis=1)
         row = int(np.argmax(bad))
         raise ValueError(
-            f"{name} must be finite in float32; row {row} is {array[row].tolist()} "
-            f"(found {int(bad.sum())} such rows)"
+            f"{name} must be finite in float32; row {row} is {array[row].tolist()} (found {int(bad.sum())} such rows)"
         )
     if max(-low, high) > MAX_COORDINATE:
         row = int(np.argmax((np.abs(array) > MAX_COORDINATE).any(axis=1)))

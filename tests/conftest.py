@@ -59,7 +59,7 @@ def assert_matches_reference(normals, vertices, faces, weighting, *, max_deg=0.0
     assert_unit_or_zero(normals)
     vertices64 = np.asarray(vertices, np.float32).astype(np.float64)
     expected = reference.vertex_normals(vertices64, faces, weighting)
-    sums, magnitudes = reference.vertex_normal_sums(vertices64, faces, weighting)
+    _, magnitudes = reference.vertex_normal_sums(vertices64, faces, weighting)
     kappa = reference.condition_numbers(vertices64, faces, weighting)
     no_face = magnitudes == 0
     assert np.all(normals[no_face] == 0), "a vertex without contributing faces got a non-zero normal"

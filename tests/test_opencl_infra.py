@@ -63,7 +63,9 @@ def test_build_error_carries_log(tmp_path, monkeypatch, queue):
     (tmp_path / programs.HEADER).write_text("")
     (tmp_path / "broken.cl").write_text("__kernel void broken(__global float *x) { x[0] = undefined_name; }\n")
     monkeypatch.setenv("CLNORMALS_KERNEL_DIR", str(tmp_path))
-    with pytest.raises(programs.KernelBuildError, match=r"(?s)building broken.cl with -DX=1 failed on .*undefined_name"):
+    with pytest.raises(
+        programs.KernelBuildError, match=r"(?s)building broken.cl with -DX=1 failed on .*undefined_name"
+    ):
         programs.kernels(queue.context, "broken.cl", ("broken",), X=1)
 
 
@@ -96,6 +98,6 @@ def test_poisoned_output_catches_unwritten_rows(queue, monkeypatch):
     that the harness itself detects it by launching over too few items."""
     vertices, faces = procedural_mesh(200)
     topology = clnormals.Topology(faces, len(vertices), reorder=None)
-    monkeypatch.setattr(buffers, "global_size", lambda n: (64,))  # fewer work-items than vertices
+    monkeypatch.setattr(buffers, "global_size", lambda n: (buffers.LOCAL_SIZE,))  # fewer work-items than vertices
     normals = clnormals.vertex_normals(vertices, topology, queue=queue)
-    assert np.isnan(normals[64:]).all() and np.isfinite(normals[:64]).all()
+    assert np.isnan(normals[buffers.LOCAL_SIZE :]).all() and np.isfinite(normals[: buffers.LOCAL_SIZE]).all()

@@ -54,3 +54,13 @@ def test_rcm_improves_locality_of_a_shuffled_mesh():
     topology = clnormals.Topology(faces, len(vertices), reorder="rcm")
     internal = topology.internal_faces
     assert np.median(internal.max(axis=1) - internal.min(axis=1)) < spread_before / 20
+
+
+def test_reorder_mesh_keeps_the_mesh(queue):
+    vertices, faces = procedural_mesh(3000, seed=9)
+    new_vertices, new_faces, order = clnormals.reorder_mesh(vertices, faces)
+    assert np.array_equal(new_vertices, vertices[order])
+    assert sorted(map(tuple, order[new_faces])) == sorted(map(tuple, faces))  # same triangles, same windings
+    before = clnormals.vertex_normals(vertices, faces, queue=queue)
+    after = clnormals.vertex_normals(new_vertices, new_faces, queue=queue)
+    assert np.abs(after - before[order]).max() < 1e-6

@@ -24,7 +24,11 @@ TRIANGLE_F = np.array([[0, 1, 2]])
         (np.zeros((3, 3), bool), TypeError, "vertices must hold real numbers; found dtype bool"),
         (np.zeros((3, 3), complex), TypeError, "found dtype complex128"),
         (np.array([["a", "b", "c"]] * 3), TypeError, "found dtype <U1"),
-        (np.array([[0, 0, 0], [1, np.nan, 0], [0, 1, 0]]), ValueError, r"finite in float32; row 1 is \[1.0, nan, 0.0\]"),
+        (
+            np.array([[0, 0, 0], [1, np.nan, 0], [0, 1, 0]]),
+            ValueError,
+            r"finite in float32; row 1 is \[1.0, nan, 0.0\]",
+        ),
         (np.array([[0, 0, 0], [1, 0, 0], [0, 1, np.inf]]), ValueError, "row 2"),
         (np.array([[0, 0, 0], [1e39, 0, 0], [0, 1, 0]]), ValueError, "finite in float32; row 1"),  # inf after rounding
         (np.array([[0, 0, 0], [1e10, 0, 0], [0, 1, 0]]), ValueError, r"\|coordinate\| <= .*row 1"),
@@ -60,7 +64,9 @@ def test_bad_faces_in_topology_and_face_normals():
 
 
 def test_bad_options():
-    with pytest.raises(ValueError, match=r"weighting must be one of \('uniform', 'area', 'angle', 'max'\); found 'areas'"):
+    with pytest.raises(
+        ValueError, match=r"weighting must be one of \('uniform', 'area', 'angle', 'max'\); found 'areas'"
+    ):
         clnormals.vertex_normals(TRIANGLE_V, TRIANGLE_F, weighting="areas")
     with pytest.raises(TypeError, match="weighting must be a str"):
         clnormals.vertex_normals(TRIANGLE_V, TRIANGLE_F, weighting=1)
@@ -80,7 +86,7 @@ def test_topology_size_mismatch():
 
 def test_mesh_argument_forms():
     mesh = trimesh.Trimesh(TRIANGLE_V, TRIANGLE_F, process=False)
-    with pytest.raises(TypeError, match="either a trimesh.Trimesh alone"):
+    with pytest.raises(TypeError, match=r"either a trimesh\.Trimesh alone"):
         clnormals.vertex_normals(mesh, TRIANGLE_F)
     with pytest.raises(TypeError, match="faces_or_topology is required"):
         clnormals.vertex_normals(TRIANGLE_V)

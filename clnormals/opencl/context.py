@@ -79,7 +79,9 @@ def default_queue() -> cl.CommandQueue:
                 try:
                     context = cl.create_some_context(interactive=False)
                 except cl.Error as error:
-                    raise NoDeviceError(f"{NO_DEVICE_HELP} (PYOPENCL_CTX={os.environ['PYOPENCL_CTX']!r}: {error})") from error
+                    raise NoDeviceError(
+                        f"{NO_DEVICE_HELP} (PYOPENCL_CTX={os.environ['PYOPENCL_CTX']!r}: {error})"
+                    ) from error
                 _default_reason = f"PYOPENCL_CTX={os.environ['PYOPENCL_CTX']!r}"
             else:
                 choice = choose_device()

@@ -59,8 +59,9 @@ class DeviceTopology:
         internal = self.scratch("internal_positions", 16 * n)
         buffers.poison(queue, internal, 16 * n)
         kernel = kernels(self.context, "gather_positions.cl", ("gather_positions",))["gather_positions"]
-        event = kernel(queue, buffers.global_size(n), None, positions, self.constant("order"), internal,
-                       np.int32(n), wait_for=wait_for)
+        event = buffers.launch(
+            kernel, queue, n, positions, self.constant("order"), internal, np.int32(n), wait_for=wait_for
+        )
         return internal, False, [event]
 
     def internal_output(self, queue: cl.CommandQueue, output: cl.Buffer, row_bytes: int) -> cl.Buffer:
@@ -79,5 +80,6 @@ class DeviceTopology:
             return wait_for
         n = self.topology.n_vertices
         kernel = kernels(self.context, "restore_order.cl", ("restore_order",))["restore_order"]
-        return [kernel(queue, buffers.global_size(n), None, internal, self.constant("rank"), output, np.int32(n),
-                       wait_for=wait_for)]
+        return [
+            buffers.launch(kernel, queue, n, internal, self.constant("rank"), output, np.int32(n), wait_for=wait_for)
+        ]

@@ -10,24 +10,39 @@ from . import buffers
 from .programs import kernels
 
 
-def enqueue_face_normals(queue: cl.CommandQueue, positions: cl.Buffer, faces: cl.Buffer, n_faces: int,
-                         normals: cl.Buffer, areas: cl.Buffer, corner_weights: cl.Buffer, *,
-                         weighting: str, packed_positions: bool, wait_for=None) -> cl.Event:
+def enqueue_face_normals(
+    queue: cl.CommandQueue,
+    positions: cl.Buffer,
+    faces: cl.Buffer,
+    n_faces: int,
+    normals: cl.Buffer,
+    areas: cl.Buffer,
+    corner_weights: cl.Buffer,
+    *,
+    weighting: str,
+    packed_positions: bool,
+    wait_for=None,
+) -> cl.Event:
     """Enqueue ``face_normals`` (kernels/face_normals.cl) on device buffers.
 
     positions: (V * 3) float packed if ``packed_positions`` else (V,) float4;
     faces: (F * 3) int32; outputs normals (F * 3) float32, areas (F,) float32,
     corner_weights (F * 3) float32 (written for "angle" and "max" only).
     """
-    kernel = kernels(queue.context, "face_normals.cl", ("face_normals",),
-                     CLN_WEIGHTING=WEIGHTINGS.index(weighting),
-                     CLN_PACKED_POSITIONS=int(packed_positions))["face_normals"]
+    kernel = kernels(
+        queue.context,
+        "face_normals.cl",
+        ("face_normals",),
+        CLN_WEIGHTING=WEIGHTINGS.index(weighting),
+        CLN_PACKED_POSITIONS=int(packed_positions),
+    )["face_normals"]
     buffers.poison(queue, normals, 12 * n_faces)
     buffers.poison(queue, areas, 4 * n_faces)
     if weighting in ("angle", "max"):  # otherwise corner_weights may be a placeholder
         buffers.poison(queue, corner_weights, 12 * n_faces)
-    return kernel(queue, buffers.global_size(n_faces), None, positions, faces, normals, areas, corner_weights,
-                  np.int32(n_faces), wait_for=wait_for)
+    return buffers.launch(
+        kernel, queue, n_faces, positions, faces, normals, areas, corner_weights, np.int32(n_faces), wait_for=wait_for
+    )
 
 
 def face_normals(vertices: np.ndarray, faces: np.ndarray, *, queue: cl.CommandQueue) -> tuple[np.ndarray, np.ndarray]:
@@ -51,6 +66,15 @@ def face_normals(vertices: np.ndarray, faces: np.ndarray, *, queue: cl.CommandQu
     normals = buffers.HostResult(queue, (n_faces, 3))
     areas = buffers.HostResult(queue, (n_faces,))
     unused_weights = cl.Buffer(queue.context, cl.mem_flags.WRITE_ONLY, 16)
-    event = enqueue_face_normals(queue, positions, face_buffer, n_faces, normals.buffer, areas.buffer, unused_weights,
-                                 weighting="area", packed_positions=True)
+    event = enqueue_face_normals(
+        queue,
+        positions,
+        face_buffer,
+        n_faces,
+        normals.buffer,
+        areas.buffer,
+        unused_weights,
+        weighting="area",
+        packed_positions=True,
+    )
     return normals.fetch([event]), areas.fetch([event])

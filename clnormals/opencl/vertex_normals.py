@@ -20,13 +20,26 @@ reference; ``fused`` measured faster on PoCL (see benchmarks/)."""
 
 
 def _vertex_kernel(context: cl.Context, name: str, weighting: str, packed_positions: bool) -> cl.Kernel:
-    return kernels(context, "vertex_normals.cl", ("vertex_normals_fused", "vertex_normals_gather"),
-                   CLN_WEIGHTING=WEIGHTINGS.index(weighting), CLN_SLOTS=SLOTS,
-                   CLN_PACKED_POSITIONS=int(packed_positions))[name]
+    return kernels(
+        context,
+        "vertex_normals.cl",
+        ("vertex_normals_fused", "vertex_normals_gather"),
+        CLN_WEIGHTING=WEIGHTINGS.index(weighting),
+        CLN_SLOTS=SLOTS,
+        CLN_PACKED_POSITIONS=int(packed_positions),
+    )[name]
 
 
-def enqueue_vertex_normals(queue: cl.CommandQueue, device_topology: DeviceTopology, positions: cl.Buffer,
-                           normals: cl.Buffer, *, weighting: str, method: str, wait_for=None) -> list[cl.Event]:
+def enqueue_vertex_normals(
+    queue: cl.CommandQueue,
+    device_topology: DeviceTopology,
+    positions: cl.Buffer,
+    normals: cl.Buffer,
+    *,
+    weighting: str,
+    method: str,
+    wait_for=None,
+) -> list[cl.Event]:
     """Enqueue the kernels that turn ``positions`` into ``normals``.
 
     positions : (V * 3) float32 packed, caller order (device buffer)
@@ -41,27 +54,58 @@ def enqueue_vertex_normals(queue: cl.CommandQueue, device_topology: DeviceTopolo
     internal_normals = device_topology.internal_output(queue, normals, 12)
     if internal_normals is normals:
         buffers.poison(queue, normals, 12 * n_vertices)
-    size = buffers.global_size(n_vertices)
     if method == "fused":
         kernel = _vertex_kernel(queue.context, "vertex_normals_fused", weighting, packed)
-        event = kernel(queue, size, None, internal, constant("slots"), constant("overflow_offsets"),
-                       constant("overflow"), internal_normals, np.int32(n_vertices), wait_for=wait)
+        event = buffers.launch(
+            kernel,
+            queue,
+            n_vertices,
+            internal,
+            constant("slots"),
+            constant("overflow_offsets"),
+            constant("overflow"),
+            internal_normals,
+            np.int32(n_vertices),
+            wait_for=wait,
+        )
     elif method == "gather":
         face_normals = device_topology.scratch("face_normals", 12 * n_faces)
         face_areas = device_topology.scratch("face_areas", 4 * n_faces)
         corner_weights = device_topology.scratch("corner_weights", 12 * n_faces)
-        event = enqueue_face_normals(queue, internal, constant("internal_faces"), n_faces, face_normals, face_areas,
-                                     corner_weights, weighting=weighting, packed_positions=packed, wait_for=wait)
+        event = enqueue_face_normals(
+            queue,
+            internal,
+            constant("internal_faces"),
+            n_faces,
+            face_normals,
+            face_areas,
+            corner_weights,
+            weighting=weighting,
+            packed_positions=packed,
+            wait_for=wait,
+        )
         kernel = _vertex_kernel(queue.context, "vertex_normals_gather", weighting, packed)
-        event = kernel(queue, size, None, face_normals, face_areas, corner_weights, constant("csr_offsets"),
-                       constant("csr_corners"), internal_normals, np.int32(n_vertices), wait_for=[event])
+        event = buffers.launch(
+            kernel,
+            queue,
+            n_vertices,
+            face_normals,
+            face_areas,
+            corner_weights,
+            constant("csr_offsets"),
+            constant("csr_corners"),
+            internal_normals,
+            np.int32(n_vertices),
+            wait_for=[event],
+        )
     else:
         raise ValueError(f"method must be one of {METHODS}; found {method!r}")
     return device_topology.from_internal(queue, internal_normals, normals, [event])
 
 
-def vertex_normals(vertices: np.ndarray, topology: Topology, weighting: str, *, queue: cl.CommandQueue,
-                   method: str = "fused") -> np.ndarray:
+def vertex_normals(
+    vertices: np.ndarray, topology: Topology, weighting: str, *, queue: cl.CommandQueue, method: str = "fused"
+) -> np.ndarray:
     """Smooth vertex normals on OpenCL.
 
     Parameters
@@ -83,6 +127,7 @@ def vertex_normals(vertices: np.ndarray, topology: Topology, weighting: str, *, 
     with device_topology.lock:
         positions = buffers.upload(queue, vertices)
         result = buffers.HostResult(queue, (n_vertices, 3))
-        events = enqueue_vertex_normals(queue, device_topology, positions, result.buffer,
-                                        weighting=weighting, method=method)
+        events = enqueue_vertex_normals(
+            queue, device_topology, positions, result.buffer, weighting=weighting, method=method
+        )
         return result.fetch(events)

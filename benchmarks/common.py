@@ -1,0 +1,103 @@
+"""Shared by the benchmark scripts: the standard meshes, timing, the
+memory-bandwidth floor, and a description of the machine."""
+
+from __future__ import annotations
+
+import gc
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+SHARED_MESHES = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+CACHE = Path(os.environ.get("CLNORMALS_BENCH_CACHE", Path.home() / ".cache" / "clnormals-bench"))
+STANDARD_SIZES = {"bunny": 0, "bunny-sub2": 2, "bunny-sub3": 3, "bunny-sub4": 4}
+
+
+def base_mesh() -> tuple[str, np.ndarray, np.ndarray]:
+    """The Stanford bunny from ../shared/meshes, or a procedural stand-in."""
+    path = SHARED_MESHES / "stanford-bunny.obj"
+    if path.is_file():
+        mesh = trimesh.load(path, process=False, force="mesh")
+        return "bunny", np.asarray(mesh.vertices), np.asarray(mesh.faces)
+    sphere = trimesh.creation.icosphere(subdivisions=6)  # 40,962 vertices
+    return "icosphere6", np.asarray(sphere.vertices), np.asarray(sphere.faces)
+
+
+def standard_mesh(name: str) -> tuple[str, np.ndarray, np.ndarray]:
+    """A standard size: the bunny subdivided k times with trimesh.remesh.subdivide
+    (file order kept), cached as .npz."""
+    base, vertices, faces = base_mesh()
+    level = STANDARD_SIZES[name]
+    label = base if level == 0 else f"{base}-sub{level}"
+    cached = CACHE / f"{label}.npz"
+    if cached.is_file():
+        data = np.load(cached)
+        return label, data["vertices"], data["faces"]
+    for _ in range(level):
+        vertices, faces = trimesh.remesh.subdivide(vertices, faces)
+    CACHE.mkdir(parents=True, exist_ok=True)
+    np.savez(cached, vertices=vertices, faces=faces)
+    return label, vertices, faces
+
+
+def time_call(fn, *, min_reps: int = 5, max_reps: int = 50, budget_s: float = 2.0, warmup: int = 1) -> dict:
+    """Median and min wall time (ms) of fn() over repetitions after warm-ups."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    start = time.perf_counter()
+    while len(times) < min_reps or (len(times) < max_reps and time.perf_counter() - start < budget_s):
+        gc.collect()
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return {"median_ms": 1e3 * statistics.median(times), "min_ms": 1e3 * min(times), "reps": len(times)}
+
+
+def copy_bandwidth(nbytes: int = 1 << 30, reps: int = 5) -> dict:
+    """Memory bandwidth of a single-threaded numpy copy of ``nbytes``
+    (bytes read + bytes written per second), as the floor's denominator."""
+    source = np.ones(nbytes // 8)
+    target = np.zeros_like(source)
+    np.copyto(target, source)
+    rates = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        np.copyto(target, source)
+        rates.append(2 * nbytes / (time.perf_counter() - t0))
+    return {"bytes": nbytes, "median_GBps": statistics.median(rates) / 1e9, "best_GBps": max(rates) / 1e9}
+
+
+def floor_bytes(n_vertices: int, n_faces: int) -> int:
+    """Fewest bytes one recomputation moves: positions read (12 B/V), faces
+    read (12 B/F), normals written (12 B/V); ~48 B/V for F ~ 2V."""
+    return 24 * n_vertices + 12 * n_faces
+
+
+def machine() -> dict:
+    import pyopencl as cl
+
+    import clnormals
+
+    try:
+        from clnormals.opencl import default_queue, default_reason
+
+        device = default_queue().device
+        device_text = f"{device.name.strip()} on {device.platform.version.strip()} ({default_reason()})"
+    except Exception as error:  # a benchmark still reports the numpy side
+        device_text = f"no OpenCL device: {error}"
+    return {
+        "machine": f"{platform.node()} {platform.machine()}, {os.cpu_count()} logical CPUs",
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "pyopencl": cl.VERSION_TEXT,
+        "trimesh": trimesh.__version__,
+        "clnormals": clnormals.__version__,
+        "device": device_text,
+        "load_average": os.getloadavg(),
+    }
