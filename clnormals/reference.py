@@ -170,3 +170,39 @@ def seed_vertex_normals(vertices, faces, weighting: str = "uniform") -> np.ndarr
         norm = math.sqrt(dot(total, total))
         result.append([x / norm for x in total] if norm > 0.0 else [0.0, 0.0, 0.0])
     return np.array(result, dtype=np.float64).reshape(-1, 3)
+
+
+def angles_deg(a, b) -> np.ndarray:
+    """(n,) float64 angle in degrees between the rows of a and b (atan2, never acos)."""
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b)))
+
+
+def agreement(normals, vertices, faces, weighting: str = "area", kappa_max: float = 100.0) -> dict:
+    """Angular error of ``normals`` against this reference (DESIGN section 2).
+
+    The reference runs in float64 on the same float32-rounded ``vertices``.
+    Errors are measured at vertices whose sum is well conditioned
+    (kappa <= kappa_max); ``unwritten_zero_mismatch`` counts vertices where
+    exactly one of the two is the zero vector.
+
+    Returns
+    -------
+    dict with max_deg, p99_deg, mean_deg (over well-conditioned vertices),
+    well_conditioned (count), vertices (count), zero_mismatch (count)
+    """
+    vertices64 = np.asarray(vertices, np.float32).astype(np.float64)
+    expected = vertex_normals(vertices64, faces, weighting)
+    kappa = condition_numbers(vertices64, faces, weighting)
+    good = kappa <= kappa_max
+    error = angles_deg(np.asarray(normals)[good], expected[good])
+    zero = ~np.any(np.asarray(normals) != 0, axis=1)
+    return {
+        "max_deg": float(error.max()) if error.size else 0.0,
+        "p99_deg": float(np.percentile(error, 99)) if error.size else 0.0,
+        "mean_deg": float(error.mean()) if error.size else 0.0,
+        "well_conditioned": int(good.sum()),
+        "vertices": len(expected),
+        "zero_mismatch": int(np.sum(zero != ~np.any(expected != 0, axis=1))),
+    }

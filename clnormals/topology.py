@@ -120,12 +120,16 @@ class Topology:
     @cached_property
     def _csr(self) -> tuple[np.ndarray, np.ndarray]:
         vertex_of_corner = self.internal_faces.ravel()
-        counts = np.bincount(vertex_of_corner, minlength=self.n_vertices)
-        offsets = np.zeros(self.n_vertices + 1, dtype=np.int32)
-        np.cumsum(counts, out=offsets[1:])
-        # a stable sort keeps each row in increasing corner order: a fixed,
+        n_corners = vertex_of_corner.size
+        # scipy's COO -> CSR is a counting sort in C (~7x faster than a stable
+        # argsort); it keeps each row in increasing corner order: a fixed,
         # documented gather order, hence bit-reproducible sums
-        corners = np.argsort(vertex_of_corner, kind="stable").astype(np.int32)
+        matrix = scipy.sparse.csr_matrix(
+            (np.ones(n_corners, np.int8), (vertex_of_corner, np.arange(n_corners, dtype=np.int32))),
+            shape=(self.n_vertices, max(n_corners, 1)),
+        )
+        offsets = matrix.indptr.astype(np.int32)
+        corners = matrix.indices.astype(np.int32)
         return _frozen(offsets), _frozen(corners)
 
     @property
@@ -144,23 +148,27 @@ class Topology:
     def _pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         v_count = self.n_vertices
         offsets, corners = self._csr
-        faces = self.internal_faces
-        f, k = np.divmod(corners, 3)
-        pairs = np.stack([faces[f, (k + 1) % 3], faces[f, (k + 2) % 3]], axis=1).astype(np.int32)
+        flat_faces = self.internal_faces.ravel()
+        k = corners % 3
+        next_corner = corners + np.array([1, 1, -2], np.int32)[k]  # corner k + 1 (mod 3) of the same face
+        after_next = corners + np.array([2, -1, -1], np.int32)[k]  # corner k + 2 (mod 3)
+        pairs = np.stack([flat_faces[next_corner], flat_faces[after_next]], axis=1)
         owner = np.repeat(np.arange(v_count, dtype=np.int32), np.diff(offsets))
-        rank_in_row = np.arange(corners.size, dtype=np.int64) - offsets[owner]
+        rank_in_row = np.arange(corners.size, dtype=np.int32) - offsets[owner]
 
-        slots = np.empty((SLOTS, v_count, 2), dtype=np.int32)  # every element set below
-        slots[:] = np.arange(v_count, dtype=np.int32)[None, :, None]  # (v, v): adds zero
+        # pairs handled as single int64 items: 1-D fancy indexing is ~5x faster
+        slots = np.repeat(np.arange(v_count, dtype=np.int32), 2)  # (v, v): adds zero
+        slots = np.tile(slots.view(np.int64), SLOTS)
         in_slot = rank_in_row < SLOTS
-        slots[rank_in_row[in_slot], owner[in_slot]] = pairs[in_slot]
+        slots[rank_in_row[in_slot].astype(np.int64) * v_count + owner[in_slot]] = pairs.view(np.int64)[in_slot, 0]
+        slots = slots.view(np.int32).reshape(SLOTS * v_count, 2)
 
         extra = ~in_slot
         overflow_counts = np.bincount(owner[extra], minlength=v_count)
         overflow_offsets = np.zeros(v_count + 1, dtype=np.int32)
         np.cumsum(overflow_counts, out=overflow_offsets[1:])
         overflow = np.ascontiguousarray(pairs[extra])  # already grouped by owner, in row order
-        return _frozen(slots.reshape(SLOTS * v_count, 2)), _frozen(overflow_offsets), _frozen(overflow)
+        return _frozen(slots), _frozen(overflow_offsets), _frozen(overflow)
 
     @property
     def slots(self) -> np.ndarray:

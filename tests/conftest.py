@@ -35,11 +35,7 @@ def load_real_mesh(name: str) -> trimesh.Trimesh:
     return trimesh.load(MESH_DIR / name, process=False, force="mesh")
 
 
-def angles_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(n,) angle in degrees between rows of a and b (atan2, never acos)."""
-    a = np.asarray(a, np.float64)
-    b = np.asarray(b, np.float64)
-    return np.degrees(np.arctan2(np.linalg.norm(np.cross(a, b), axis=1), np.einsum("ij,ij->i", a, b)))
+from clnormals.reference import angles_deg  # noqa: E402 -- re-exported for the tests
 
 
 def assert_unit_or_zero(normals: np.ndarray) -> None:

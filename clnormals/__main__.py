@@ -1,0 +1,7 @@
+"""``python -m clnormals`` = the ``clnormals`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
