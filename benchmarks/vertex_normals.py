@@ -123,6 +123,12 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float) -> dict:
     t0 = time.perf_counter()
     clnormals.vertex_normals(vertices, topo_file, queue=queue)
     result["one_time"]["first call (program build + upload)"] = time.perf_counter() - t0
+    # the same mesh with its vertices in random order: where internal reordering pays
+    shuffle = np.random.default_rng(0).permutation(n_vertices)
+    shuffled_vertices = np.ascontiguousarray(vertices[shuffle])
+    shuffled_faces = np.argsort(shuffle).astype(np.int32)[faces]
+    topo_shuffled = clnormals.Topology(shuffled_faces, n_vertices)
+    topo_shuffled_rcm = clnormals.Topology(shuffled_faces, n_vertices, reorder="rcm")
 
     cases = {
         "clnormals fused, caller order": lambda: clnormals.vertex_normals(vertices, topo_file, queue=queue),
@@ -132,6 +138,12 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float) -> dict:
         ),
         "clnormals gather, caller order": lambda: clnormals.vertex_normals(
             vertices, topo_file, queue=queue, method="gather"
+        ),
+        "clnormals fused, shuffled mesh": lambda: clnormals.vertex_normals(
+            shuffled_vertices, topo_shuffled, queue=queue
+        ),
+        "clnormals fused, shuffled mesh, reorder='rcm'": lambda: clnormals.vertex_normals(
+            shuffled_vertices, topo_shuffled_rcm, queue=queue
         ),
         "  device only: fused, caller order": device_only(queue, topo_file, vertices),
         "  device only: fused, reorder_mesh'd": device_only(queue, topo_adopted, adopted_vertices),

@@ -14,6 +14,9 @@
  *                          weightings (angle theta_k, or sin theta_k /
  *                          (|a| |b|)); 0 at every corner of a zero-area face
  */
+#ifndef CLN_WEIGHTING
+#error "define CLN_WEIGHTING (0 uniform, 1 area, 2 angle, 3 max)"
+#endif
 #ifndef CLN_PACKED_POSITIONS
 #error "define CLN_PACKED_POSITIONS (1: packed float xyz, 0: float4)"
 #endif

@@ -15,6 +15,9 @@
 #ifndef CLN_SLOTS
 #error "define CLN_SLOTS (fixed adjacency slots per vertex, e.g. 6)"
 #endif
+#ifndef CLN_WEIGHTING
+#error "define CLN_WEIGHTING (0 uniform, 1 area, 2 angle, 3 max)"
+#endif
 #ifndef CLN_PACKED_POSITIONS
 #error "define CLN_PACKED_POSITIONS (1: packed float xyz, 0: float4)"
 #endif

@@ -101,3 +101,32 @@ def test_poisoned_output_catches_unwritten_rows(queue, monkeypatch):
     monkeypatch.setattr(buffers, "global_size", lambda n: (buffers.LOCAL_SIZE,))  # fewer work-items than vertices
     normals = clnormals.vertex_normals(vertices, topology, queue=queue)
     assert np.isnan(normals[buffers.LOCAL_SIZE :]).all() and np.isfinite(normals[: buffers.LOCAL_SIZE]).all()
+
+
+def test_pyopencl_ctx_selects_the_device(monkeypatch):
+    monkeypatch.setattr(context, "_default_queue", None)
+    monkeypatch.setenv("PYOPENCL_CTX", "0:0")
+    selected = context.default_queue()
+    assert selected.device == cl.get_platforms()[0].get_devices()[0]
+    assert context.default_reason() == "PYOPENCL_CTX='0:0'"
+
+
+def test_explicit_queue_on_another_context(queue):
+    vertices, faces = procedural_mesh(1000, seed=8)
+    topology = clnormals.Topology(faces, len(vertices), reorder="rcm")
+    other = cl.CommandQueue(cl.Context([queue.device]))
+    first = clnormals.vertex_normals(vertices, topology, queue=queue)
+    second = clnormals.vertex_normals(vertices, topology, queue=other)
+    assert first.tobytes() == second.tobytes()
+    assert DeviceTopology.of(topology, queue.context) is not DeviceTopology.of(topology, other.context)
+
+
+def test_read_only_and_non_contiguous_inputs(queue):
+    vertices, faces = procedural_mesh(500, seed=6)
+    expected = clnormals.vertex_normals(vertices, faces, queue=queue)
+    frozen = vertices.copy()
+    frozen.flags.writeable = False
+    assert np.array_equal(clnormals.vertex_normals(frozen, faces, queue=queue), expected)
+    strided = np.asfortranarray(vertices.astype(np.float64))
+    assert np.abs(clnormals.vertex_normals(strided, faces, queue=queue) - expected).max() == 0
+    assert np.array_equal(vertices, frozen)  # inputs are never modified

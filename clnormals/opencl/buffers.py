@@ -8,6 +8,7 @@ such a buffer costs ~0.1 ms at any size while copying 27 MB costs ~2-3 ms.
 from __future__ import annotations
 
 import os
+import threading
 
 import numpy as np
 import pyopencl as cl
@@ -30,13 +31,17 @@ def global_size(n: int) -> tuple[int]:
     return (max(1, -(-n // LOCAL_SIZE)) * LOCAL_SIZE,)
 
 
+_launch_lock = threading.Lock()  # Kernel objects are shared; setting arguments + enqueueing must not interleave
+
+
 def launch(kernel: cl.Kernel, queue: cl.CommandQueue, n: int, *args, wait_for=None) -> cl.Event:
     """Run ``kernel`` over n work-items (padded to a whole number of groups)."""
     (size,) = global_size(n)
     local = min(LOCAL_SIZE, kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, queue.device))
     if size % local:
         local = None  # an unusual device limit: let the driver choose
-    return kernel(queue, (size,), None if local is None else (local,), *args, wait_for=wait_for)
+    with _launch_lock:
+        return kernel(queue, (size,), None if local is None else (local,), *args, wait_for=wait_for)
 
 
 def shares_host_memory(device: cl.Device) -> bool:

@@ -118,8 +118,6 @@ def vertex_normals(
     -------
     (V, 3) float32, caller order: unit rows, or (0, 0, 0) where no face contributes
     """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}; found {method!r}")
     n_vertices = topology.n_vertices
     if n_vertices == 0:
         return np.zeros((0, 3), np.float32)
