@@ -84,7 +84,7 @@ def vertex_normals(
     weighting: str = "area",
     backend: str = "opencl",
     queue=None,
-    method: str = "fused",
+    method: str = "auto",
 ) -> np.ndarray:
     """Smooth per-vertex normals ``N_v = normalize(sum_{corners at v} w n_f)``.
 
@@ -98,8 +98,12 @@ def vertex_normals(
         "uniform" (Gouraud), or "max" (Max 1999, exact on spheres)
     backend : "opencl" (default) or "numpy" (float64 reference)
     queue : pyopencl.CommandQueue, optional (default device otherwise)
-    method : OpenCL only: "fused" (default) or "gather" (face kernel, then a
-        CSR gather); both compute the same definition
+    method : OpenCL only: "fused" (one kernel over per-vertex face pairs),
+        "gather" (face kernel, then a CSR gather), or "auto" (default):
+        "fused" for a Topology, which is built to be reused, and "gather" for
+        raw faces, whose one-off call would not repay the fused layout's
+        build.  All compute the same definition (results differ in the last
+        bits only); the same call always gives the same bits.
 
     Returns
     -------
@@ -114,6 +118,8 @@ def vertex_normals(
         return reference.vertex_normals(vertices, topology.faces, weighting).astype(np.float32)
     from . import opencl
 
+    if method == "auto":
+        method = "fused" if isinstance(raw_faces, Topology) else "gather"
     if method not in opencl.METHODS:
-        raise ValueError(f"method must be one of {opencl.METHODS}; found {method!r}")
+        raise ValueError(f"method must be one of {(*opencl.METHODS, 'auto')}; found {method!r}")
     return opencl.vertex_normals(vertices, topology, weighting, queue=_queue(queue), method=method)

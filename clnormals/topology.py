@@ -110,7 +110,10 @@ class Topology:
     @cached_property
     def internal_faces(self) -> np.ndarray:
         """(F, 3) int32: faces renumbered into the internal order and sorted
-        by their smallest vertex (so face reads follow vertex reads)."""
+        by their smallest vertex (so face reads follow vertex reads); the
+        caller's faces themselves when there is no reordering."""
+        if self.reorder is None:
+            return self.faces
         renumbered = self.rank[self.faces]
         by_min_vertex = np.argsort(renumbered.min(axis=1), kind="stable")
         return _frozen(np.ascontiguousarray(renumbered[by_min_vertex]))
@@ -148,20 +151,24 @@ class Topology:
     def _pairs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         v_count = self.n_vertices
         offsets, corners = self._csr
-        flat_faces = self.internal_faces.ravel()
-        k = corners % 3
-        next_corner = corners + np.array([1, 1, -2], np.int32)[k]  # corner k + 1 (mod 3) of the same face
-        after_next = corners + np.array([2, -1, -1], np.int32)[k]  # corner k + 2 (mod 3)
-        pairs = np.stack([flat_faces[next_corner], flat_faces[after_next]], axis=1)
+        faces = self.internal_faces
+        # the pair (j, k) of every corner, built sequentially in face order,
+        # then gathered into CSR order as one int64 per pair
+        corner_pairs = np.empty((faces.shape[0], 3, 2), np.int32)  # every element set below
+        corner_pairs[:, :, 0] = faces[:, [1, 2, 0]]
+        corner_pairs[:, :, 1] = faces[:, [2, 0, 1]]
+        pairs64 = corner_pairs.reshape(-1).view(np.int64)[corners]
+        pairs = pairs64.view(np.int32).reshape(-1, 2)
         owner = np.repeat(np.arange(v_count, dtype=np.int32), np.diff(offsets))
         rank_in_row = np.arange(corners.size, dtype=np.int32) - offsets[owner]
 
-        # pairs handled as single int64 items: 1-D fancy indexing is ~5x faster
-        slots = np.repeat(np.arange(v_count, dtype=np.int32), 2)  # (v, v): adds zero
-        slots = np.tile(slots.view(np.int64), SLOTS)
+        # slot s of vertex v at row s * V + v, initialised to (v, v), which adds
+        # zero; pairs beyond the slots are written to a dummy last row instead
+        slots = np.tile(np.repeat(np.arange(v_count, dtype=np.int32), 2).view(np.int64), SLOTS)
+        slots = np.append(slots, np.int64(0))
         in_slot = rank_in_row < SLOTS
-        slots[rank_in_row[in_slot].astype(np.int64) * v_count + owner[in_slot]] = pairs.view(np.int64)[in_slot, 0]
-        slots = slots.view(np.int32).reshape(SLOTS * v_count, 2)
+        slots[np.where(in_slot, rank_in_row.astype(np.int64) * v_count + owner, SLOTS * v_count)] = pairs64
+        slots = slots[:-1].view(np.int32).reshape(SLOTS * v_count, 2)
 
         extra = ~in_slot
         overflow_counts = np.bincount(owner[extra], minlength=v_count)

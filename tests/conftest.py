@@ -46,6 +46,19 @@ def assert_unit_or_zero(normals: np.ndarray) -> None:
     assert np.all(np.abs(lengths[~zero] - 1) < 1e-5), f"non-unit rows: {np.abs(lengths[~zero] - 1).max()}"
 
 
+def assert_directions_agree(actual, expected, max_deg: float) -> None:
+    """Zero rows coincide exactly, and the other rows are within max_deg.
+    (The angle to a zero vector is atan2(0, 0) = 0: comparing angles alone
+    would let a wrongly zero row pass.)"""
+    actual_zero = ~np.any(np.asarray(actual) != 0, axis=1)
+    expected_zero = ~np.any(np.asarray(expected) != 0, axis=1)
+    mismatch = np.flatnonzero(actual_zero != expected_zero)
+    assert mismatch.size == 0, f"zero rows differ at {mismatch[:10].tolist()} ({mismatch.size} rows)"
+    if (~actual_zero).any():
+        error = angles_deg(np.asarray(actual)[~actual_zero], np.asarray(expected)[~actual_zero])
+        assert error.max() <= max_deg, f"max error {error.max():.3g} deg > {max_deg}"
+
+
 def assert_matches_reference(normals, vertices, faces, weighting, *, max_deg=0.01, p99_deg=1e-3, kappa_max=100.0):
     """DESIGN section 2: within max_deg at every vertex whose sum is well
     conditioned (kappa <= kappa_max), p99 within p99_deg; zero exactly where
@@ -60,6 +73,8 @@ def assert_matches_reference(normals, vertices, faces, weighting, *, max_deg=0.0
     no_face = magnitudes == 0
     assert np.all(normals[no_face] == 0), "a vertex without contributing faces got a non-zero normal"
     good = kappa <= kappa_max
+    lengths = np.linalg.norm(normals[good].astype(np.float64), axis=1)
+    assert np.all(lengths > 0.5), "a well-conditioned vertex got a zero normal"
     if good.any():
         error = angles_deg(normals[good], expected[good])
         assert error.max() <= max_deg, f"max error {error.max():.3g} deg at {np.argmax(error)} ({weighting})"

@@ -16,6 +16,7 @@ from clnormals import reference
 from .conftest import (
     REAL_MESHES,
     angles_deg,
+    assert_directions_agree,
     assert_matches_reference,
     assert_unit_or_zero,
     load_real_mesh,
@@ -84,8 +85,7 @@ def test_seed_oracle(weighting, queue):
     vertices, faces = procedural_mesh(80, seed=3)
     normals = clnormals.vertex_normals(vertices, faces, weighting=weighting, queue=queue)
     expected = reference.seed_vertex_normals(vertices.astype(np.float64), faces, weighting)
-    assert angles_deg(normals, expected).max() < 1e-3
-    assert np.array_equal(normals == 0, expected == 0)
+    assert_directions_agree(normals, expected, 1e-3)
 
 
 @st.composite
@@ -124,7 +124,7 @@ def test_rotation_equivariance(weighting, queue):
     good = kappa <= 100
     before = clnormals.vertex_normals(vertices, faces, weighting=weighting, queue=queue)
     after = clnormals.vertex_normals(rotated, faces, weighting=weighting, queue=queue)
-    assert angles_deg(after[good], before[good] @ rotation.T).max() < 0.01
+    assert_directions_agree(after[good], before[good] @ rotation.T, 0.01)
 
 
 @pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
@@ -133,11 +133,11 @@ def test_face_and_vertex_order_independence(method, reorder, queue):
     rng = np.random.default_rng(2)
     base = opencl_normals(vertices, faces, "area", method, reorder, queue)
     shuffled_faces = opencl_normals(vertices, faces[rng.permutation(len(faces))], "area", method, reorder, queue)
-    assert angles_deg(shuffled_faces, base).max() < 1e-3
+    assert_directions_agree(shuffled_faces, base, 1e-3)
     perm = rng.permutation(len(vertices))
     inverse = np.argsort(perm)
     renumbered = opencl_normals(vertices[perm], inverse[faces], "area", method, reorder, queue)
-    assert angles_deg(renumbered[inverse], base).max() < 1e-3
+    assert_directions_agree(renumbered[inverse], base, 1e-3)
 
 
 @pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
@@ -167,7 +167,7 @@ def test_trimesh_input_and_numpy_backend(queue):
     numpy = clnormals.vertex_normals(mesh, backend="numpy")
     assert numpy.dtype == np.float32
     assert_unit_or_zero(numpy)
-    assert angles_deg(opencl, numpy).max() < 1e-3
+    assert_directions_agree(opencl, numpy, 1e-3)
 
 
 def test_face_normals_match_reference(queue):
@@ -178,7 +178,44 @@ def test_face_normals_match_reference(queue):
     expected, expected_areas = reference.face_normals(vertices.astype(np.float64), faces)
     assert_unit_or_zero(normals)
     assert np.array_equal(normals[5], np.zeros(3, np.float32)) and areas[5] == 0
-    assert angles_deg(np.delete(normals, 5, 0), np.delete(expected, 5, 0)).max() < 1e-3
+    assert_directions_agree(normals, expected.astype(np.float32), 1e-3)
     assert np.allclose(areas, expected_areas, rtol=1e-5, atol=0)
     numpy_normals = clnormals.face_normals(vertices, faces, backend="numpy")
     assert numpy_normals.dtype == np.float32 and np.allclose(numpy_normals, normals, atol=1e-5)
+
+
+def _scaled_normals_agree(scale, weighting, method, reorder, queue):
+    vertices, faces = procedural_mesh(5000, seed=12)
+    base = opencl_normals(vertices, faces, weighting, method, reorder, queue)
+    scaled_vertices = (vertices.astype(np.float64) * scale).astype(np.float32)
+    scaled = opencl_normals(scaled_vertices, faces, weighting, method, reorder, queue)
+    assert_unit_or_zero(scaled)
+    good = reference.condition_numbers(vertices, faces, weighting) <= 100
+    assert_directions_agree(scaled[good], base[good], 1e-3)
+
+
+@pytest.mark.parametrize("scale", [1e-8, 3e8])
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_scale_invariance(scale, weighting, method, reorder, queue):
+    # edges of ~2e-9 and ~8e7: the ends of the documented float32 range
+    _scaled_normals_agree(scale, weighting, method, reorder, queue)
+
+
+@pytest.mark.parametrize(("method", "reorder"), LAYOUTS)
+def test_area_weighting_below_the_squared_range(method, reorder, queue):
+    # sums of ~1e-25: |sum|^2 underflows to 0, so only the kernels' rescaling
+    # branch keeps these normals from coming out as zero
+    _scaled_normals_agree(1e-12, "area", method, reorder, queue)
+
+
+def test_auto_method_picks_by_argument(queue, monkeypatch):
+    from clnormals import opencl
+
+    used = []
+    real = opencl.vertex_normals
+    monkeypatch.setattr(opencl, "vertex_normals", lambda *a, **k: used.append(k["method"]) or real(*a, **k))
+    vertices, faces = procedural_mesh(100)
+    clnormals.vertex_normals(vertices, faces, queue=queue)
+    clnormals.vertex_normals(vertices, clnormals.Topology(faces, len(vertices)), queue=queue)
+    assert used == ["gather", "fused"]
