@@ -196,9 +196,12 @@ def plot(results: list[dict], path: Path) -> None:
         return
     figure, axes = plt.subplots(figsize=(8, 5.5))
     sizes = [r["vertices"] for r in results]
-    for case in [row["case"] for row in results[0]["rows"]]:
+    cases = [row["case"] for row in results[0]["rows"]]
+    colors = plt.cm.tab20(np.linspace(0, 1, len(cases)))
+    for case, color in zip(cases, colors, strict=True):
         times = [next(row["median_ms"] for row in r["rows"] if row["case"] == case) for r in results]
-        axes.plot(sizes, times, marker="o", label=case.strip())
+        style = ":" if "device only" in case else "-" if case.startswith("clnormals") else "--"
+        axes.plot(sizes, times, style, marker="o", color=color, label=case.strip())
     axes.plot(sizes, [r["floor_ms"] for r in results], "k--", label="memory floor (48 B/vertex)")
     axes.set(
         xscale="log",
