@@ -187,6 +187,11 @@ class Topology:
         """(V + 1,) int32 row starts into ``overflow``."""
         return self._pairs[1]
 
+    @cached_property
+    def overflow_vertices(self) -> np.ndarray:
+        """(n,) int32 internal vertices with a non-empty overflow row."""
+        return _frozen(np.flatnonzero(np.diff(self.overflow_offsets)).astype(np.int32))
+
     @property
     def overflow(self) -> np.ndarray:
         """(n_overflow, 2) int32 pairs beyond the first SLOTS of each vertex."""

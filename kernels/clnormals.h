@@ -12,6 +12,15 @@
  * with a repeated index would get a random unit normal. */
 #pragma OPENCL FP_CONTRACT OFF
 
+/* sqrt as the LLVM intrinsic where the compiler is clang (PoCL, and the AMD
+ * and Intel drivers): PoCL 3.0 vectorizes the intrinsic but not its library
+ * sqrt.  Both are correctly rounded. */
+#if defined(__clang__)
+#define CLN_SQRT(x) __builtin_sqrtf(x)
+#else
+#define CLN_SQRT(x) sqrt(x)
+#endif
+
 #define CLN_UNIFORM 0
 #define CLN_AREA    1
 #define CLN_ANGLE   2
@@ -27,18 +36,6 @@ inline float3 cln_load3(size_t row, __global const float *array)
 inline void cln_store3(float3 value, size_t row, __global float *array)
 {
     vstore3(value, row, array);
-}
-
-/* Unit vector along s, or (0, 0, 0) when s is zero.  s is first divided by
- * its largest component so that dot(s, s) can neither overflow nor
- * underflow: no NaN or Inf can come out of a finite s. */
-inline float3 cln_safe_normalize(float3 s)
-{
-    float m = fmax(fabs(s.x), fmax(fabs(s.y), fabs(s.z)));
-    if (!(m > 0.0f))
-        return (float3)(0.0f, 0.0f, 0.0f);
-    s *= 1.0f / m;
-    return s * rsqrt(dot(s, s));
 }
 
 /* Position arrays come in two layouts, chosen by CLN_PACKED_POSITIONS:
@@ -87,8 +84,8 @@ inline float cln_atan2_nonneg(float y, float x)
  *   area     c = 2 A_f n_f      (the factor 2 does not change a direction)
  *   angle    theta n_f, theta = atan2(|a x b|, a . b)
  *   max      sin(theta) / (|a| |b|) n_f = c / (|a|^2 |b|^2)
- * Scalar and rsqrt-based on purpose: PoCL 3.0 vectorizes neither float3
- * maths nor sqrt.  Precondition: |c|^2 fits a float, i.e. edges within
+ * Scalar, branch-free and call-free on purpose: PoCL 3.0 vectorizes neither
+ * float3 maths nor library calls nor branches.  Precondition: |c|^2 fits a float, i.e. edges within
  * ~[1e-9, 1e9] (validate.MAX_COORDINATE); a smaller face counts as zero-area. */
 inline void cln_add_corner(float ax, float ay, float az, float bx, float by, float bz,
                            float *sx, float *sy, float *sz)
@@ -100,14 +97,14 @@ inline void cln_add_corner(float ax, float ay, float az, float bx, float by, flo
     float scale = 1.0f;
 #else
     float cc = cx * cx + cy * cy + cz * cz;
-    float inv_len_c = rsqrt(cc);
+    float inv_len_c = 1.0f / CLN_SQRT(cc);
 #if CLN_WEIGHTING == CLN_UNIFORM
     float scale = inv_len_c;
 #elif CLN_WEIGHTING == CLN_ANGLE
     float scale = cln_atan2_nonneg(cc * inv_len_c, ax * bx + ay * by + az * bz) * inv_len_c;
 #elif CLN_WEIGHTING == CLN_MAX
-    /* two rsqrt rather than one of |a|^2 |b|^2, which overflows sooner */
-    float inv_ab = rsqrt(ax * ax + ay * ay + az * az) * rsqrt(bx * bx + by * by + bz * bz);
+    /* |a| |b| from two roots: |a|^2 |b|^2 would overflow sooner */
+    float inv_ab = 1.0f / (CLN_SQRT(ax * ax + ay * ay + az * az) * CLN_SQRT(bx * bx + by * by + bz * bz));
     float scale = inv_ab * inv_ab;
 #else
 #error "CLN_WEIGHTING must be 0 (uniform), 1 (area), 2 (angle) or 3 (max)"
@@ -119,24 +116,40 @@ inline void cln_add_corner(float ax, float ay, float az, float bx, float by, flo
     *sz += scale * cz;
 }
 
-/* Store normalize(s), or (0, 0, 0) when s is zero, as row `row` of a packed
- * (n, 3) array.  Rescales by the largest component only when |s|^2 would
- * leave the normal float range (rare; always rescaling costs ~30% here). */
+/* Replace s by normalize(s), or (0, 0, 0) when s is zero.  When |s|^2 would
+ * leave [1e-30, 1e30], s is first scaled by 2^64 or 2^-64 (exact): sums
+ * from ~1e-34 to FLT_MAX then normalize correctly.  Selects only, no
+ * branch and no library call, so that PoCL 3.0 can vectorize it. */
+inline void cln_normalize(float *sx, float *sy, float *sz)
+{
+    float x = *sx, y = *sy, z = *sz;
+    float d = x * x + y * y + z * z;
+    float f = d < 1e-30f ? 0x1p64f : (d > 1e30f ? 0x1p-64f : 1.0f);
+    x *= f;
+    y *= f;
+    z *= f;
+    d = x * x + y * y + z * z;
+    float r = d > 0.0f ? 1.0f / CLN_SQRT(d) : 0.0f;
+    *sx = x * r;
+    *sy = y * r;
+    *sz = z * r;
+}
+
+/* float3 form of cln_normalize. */
+inline float3 cln_safe_normalize(float3 s)
+{
+    float x = s.x, y = s.y, z = s.z;
+    cln_normalize(&x, &y, &z);
+    return (float3)(x, y, z);
+}
+
+/* Store normalize(s) (or zero) as row `row` of a packed (n, 3) array. */
 inline void cln_store_unit(float sx, float sy, float sz, size_t row, __global float *array)
 {
-    float d = sx * sx + sy * sy + sz * sz;
-    if (!(d > 1e-30f && d < 1e30f)) {
-        float m = fmax(fabs(sx), fmax(fabs(sy), fabs(sz)));
-        float inv_m = m > 0.0f ? 1.0f / m : 0.0f;
-        sx *= inv_m;
-        sy *= inv_m;
-        sz *= inv_m;
-        d = sx * sx + sy * sy + sz * sz;
-    }
-    float r = d > 0.0f ? rsqrt(d) : 0.0f;
-    array[3 * row] = sx * r;
-    array[3 * row + 1] = sy * r;
-    array[3 * row + 2] = sz * r;
+    cln_normalize(&sx, &sy, &sz);
+    array[3 * row] = sx;
+    array[3 * row + 1] = sy;
+    array[3 * row + 2] = sz;
 }
 
 #endif /* CLNORMALS_H */

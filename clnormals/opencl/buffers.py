@@ -83,7 +83,7 @@ class HostResult:
         self.queue = queue
         self.array = np.empty(shape, dtype=dtype)  # every element is written by a kernel (or poisoned)
         self.zero_copy = shares_host_memory(queue.device)
-        flags = cl.mem_flags.WRITE_ONLY
+        flags = cl.mem_flags.READ_WRITE  # some kernels finish rows in a second pass
         if self.zero_copy:
             if POISON:
                 self.array.view(np.uint32)[...] = _NAN_BITS[0]

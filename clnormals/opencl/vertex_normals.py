@@ -23,7 +23,7 @@ def _vertex_kernel(context: cl.Context, name: str, weighting: str, packed_positi
     return kernels(
         context,
         "vertex_normals.cl",
-        ("vertex_normals_fused", "vertex_normals_gather"),
+        ("vertex_normals_fused", "vertex_normals_overflow", "vertex_normals_gather"),
         CLN_WEIGHTING=WEIGHTINGS.index(weighting),
         CLN_SLOTS=SLOTS,
         CLN_PACKED_POSITIONS=int(packed_positions),
@@ -63,11 +63,25 @@ def enqueue_vertex_normals(
             internal,
             constant("slots"),
             constant("overflow_offsets"),
-            constant("overflow"),
             internal_normals,
             np.int32(n_vertices),
             wait_for=wait,
         )
+        n_overflow_vertices = len(topology.overflow_vertices)
+        if n_overflow_vertices:
+            kernel = _vertex_kernel(queue.context, "vertex_normals_overflow", weighting, packed)
+            event = buffers.launch(
+                kernel,
+                queue,
+                n_overflow_vertices,
+                internal,
+                constant("overflow_vertices"),
+                constant("overflow_offsets"),
+                constant("overflow"),
+                internal_normals,
+                np.int32(n_overflow_vertices),
+                wait_for=[event],
+            )
     elif method == "gather":
         face_normals = device_topology.scratch("face_normals", 12 * n_faces)
         face_areas = device_topology.scratch("face_areas", 4 * n_faces)
