@@ -107,3 +107,13 @@ def test_coercion_keeps_values():
     assert vertices.tolist() == [[0, 3, 6], [1, 4, 7], [2, 5, 8]]
     faces = validate.faces(np.array([[0, 1, 2]], np.uint64), 3)
     assert faces.dtype == np.int32 and faces.tolist() == [[0, 1, 2]]
+
+
+def test_vertex_count_limit():
+    too_many = np.broadcast_to(np.zeros(3, np.float32), (2**31, 3))  # a view: no memory
+    with pytest.raises(ValueError, match=r"vertices: at most 2147483647 vertices are supported; found 2147483648"):
+        validate.vertices(too_many)
+    with pytest.raises(ValueError, match=r"n_vertices must be in \[0, 2147483647\]; found 2147483648"):
+        validate.faces([[0, 1, 2]], 2**31)
+    with pytest.raises(ValueError, match="at most 715827882 faces"):
+        validate.faces(np.broadcast_to(np.zeros(3, np.int32), (2**31 // 3 + 1, 3)), 3)
