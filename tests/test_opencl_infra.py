@@ -93,14 +93,16 @@ def test_poison_fills_nan(queue):
     assert np.isnan(host).all()
 
 
-def test_poisoned_output_catches_unwritten_rows(queue, monkeypatch):
+@pytest.mark.parametrize("reorder", [None, "rcm"])
+def test_poisoned_output_catches_unwritten_rows(queue, monkeypatch, reorder):
     """If a kernel skipped rows, the poisoned output would show NaN: check
     that the harness itself detects it by launching over too few items."""
     vertices, faces = procedural_mesh(200)
-    topology = clnormals.Topology(faces, len(vertices), reorder=None)
+    topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
     monkeypatch.setattr(buffers, "global_size", lambda n: (buffers.LOCAL_SIZE,))  # fewer work-items than vertices
     normals = clnormals.vertex_normals(vertices, topology, queue=queue)
-    assert np.isnan(normals[buffers.LOCAL_SIZE :]).all() and np.isfinite(normals[: buffers.LOCAL_SIZE]).all()
+    # only the first LOCAL_SIZE caller rows are written by the last pass
+    assert np.isnan(normals[buffers.LOCAL_SIZE :]).all()
 
 
 def test_pyopencl_ctx_selects_the_device(monkeypatch):

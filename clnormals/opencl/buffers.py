@@ -77,20 +77,19 @@ def upload(queue: cl.CommandQueue, array: np.ndarray) -> cl.Buffer:
 
 
 class HostResult:
-    """A fresh host array and a device buffer the kernels write it through."""
+    """A fresh host array and a device buffer the kernels write it through.
+
+    Not poisoned here: the enqueue function that writes a buffer poisons it."""
 
     def __init__(self, queue: cl.CommandQueue, shape: tuple[int, ...], dtype=np.float32):
         self.queue = queue
-        self.array = np.empty(shape, dtype=dtype)  # every element is written by a kernel (or poisoned)
+        self.array = np.empty(shape, dtype=dtype)  # every element is written by a kernel
         self.zero_copy = shares_host_memory(queue.device)
         flags = cl.mem_flags.READ_WRITE  # some kernels finish rows in a second pass
         if self.zero_copy:
-            if POISON:
-                self.array.view(np.uint32)[...] = _NAN_BITS[0]
             self.buffer = cl.Buffer(queue.context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=self.array)
         else:
             self.buffer = cl.Buffer(queue.context, flags, self.array.nbytes)
-            poison(queue, self.buffer, self.array.nbytes)
 
     def fetch(self, wait_for=None) -> np.ndarray:
         """Wait for the writers and return the host array."""

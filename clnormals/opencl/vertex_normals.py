@@ -51,9 +51,8 @@ def enqueue_vertex_normals(
     n_vertices, n_faces = topology.n_vertices, topology.n_faces
     constant = device_topology.constant
     internal, packed, wait = device_topology.to_internal(queue, positions, wait_for)
-    internal_normals = device_topology.internal_output(queue, normals, 12)
-    if internal_normals is normals:
-        buffers.poison(queue, normals, 12 * n_vertices)
+    buffers.poison(queue, normals, 12 * n_vertices)
+    internal_normals = device_topology.internal_output(queue, normals, 12)  # poisoned too when separate
     if method == "fused":
         kernel = _vertex_kernel(queue.context, "vertex_normals_fused", weighting, packed)
         event = buffers.launch(
