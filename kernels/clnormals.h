@@ -76,6 +76,31 @@ inline float cln_atan2_nonneg(float y, float x)
     return x < 0.0f ? 3.14159265f - r : r;
 }
 
+/* c = a x b, computed from the face's two shortest edges.  With e = b - a,
+ * a x b = a x e = b x e exactly, but in floating point the product of two
+ * edges meeting at an acute corner loses ~eps / sin(corner) of direction
+ * (a sliver's sharp corner: sin ~ 1e-5 -> ~0.1 degree).  The corner between
+ * the two shortest edges has the largest angle (>= 60 degrees), so its
+ * error stays ~eps (given exact edges a and b).  Used by face_normals.cl,
+ * which computes each face once; in the fused kernel it measured ~1.4x
+ * slower on PoCL, so that kernel keeps the plain product. */
+inline void cln_stable_cross(float ax, float ay, float az, float bx, float by, float bz,
+                             float *cx, float *cy, float *cz)
+{
+    float ex = bx - ax, ey = by - ay, ez = bz - az;
+    float aa = ax * ax + ay * ay + az * az;
+    float bb = bx * bx + by * by + bz * bz;
+    float ee = ex * ex + ey * ey + ez * ez;
+    bool a_longest = aa >= bb && aa >= ee;   /* use b x e */
+    bool b_longest = !a_longest && bb >= ee; /* use a x e */
+    float ux = a_longest ? bx : ax, uy = a_longest ? by : ay, uz = a_longest ? bz : az;
+    bool use_e = a_longest || b_longest;     /* else e is longest: a x b */
+    float vx = use_e ? ex : bx, vy = use_e ? ey : by, vz = use_e ? ez : bz;
+    *cx = uy * vz - uz * vy;
+    *cy = uz * vx - ux * vz;
+    *cz = ux * vy - uy * vx;
+}
+
 /* Add w * n_f to (*sx, *sy, *sz) for the corner whose two edges are
  * a = p[k+1] - p[k] and b = p[k+2] - p[k]; c = a x b is the face's
  * unnormalized normal.  A zero-area face (c == 0) adds exactly zero for
@@ -85,46 +110,58 @@ inline float cln_atan2_nonneg(float y, float x)
  *   angle    theta n_f, theta = atan2(|a x b|, a . b)
  *   max      sin(theta) / (|a| |b|) n_f = c / (|a|^2 |b|^2)
  * Scalar, branch-free and call-free on purpose: PoCL 3.0 vectorizes neither
- * float3 maths nor library calls nor branches.  Precondition: |c|^2 fits a float, i.e. edges within
+ * float3 maths nor library calls nor branches.  Accuracy: c loses
+ * ~eps / sin(theta) of direction when the corner angle theta is tiny (a
+ * sliver's sharp corner); face_normals.cl avoids that with cln_stable_cross.  Precondition: |c|^2 fits a float, i.e. edges within
  * ~[1e-9, 1e9] (validate.MAX_COORDINATE); a smaller face counts as zero-area. */
 inline void cln_add_corner(float ax, float ay, float az, float bx, float by, float bz,
                            float *sx, float *sy, float *sz)
 {
+    /* the plain product of this corner's edges: cln_stable_cross would make
+     * slivers exact but costs ~1.4x here, on every mesh (see its comment) */
     float cx = ay * bz - az * by;
     float cy = az * bx - ax * bz;
     float cz = ax * by - ay * bx;
+    /* contribution = (c * first) * second, in that order so that no factor
+     * overflows: c * first has magnitude <= 1 for every weighting but area */
 #if CLN_WEIGHTING == CLN_AREA
-    float scale = 1.0f;
+    float first = 1.0f, second = 1.0f;
 #else
+    /* a zero-area corner, or |c| below ~1e-19 (|c|^2 subnormal: 1 / |c|
+     * could be Inf where denormals flush), adds nothing: every factor below
+     * stays finite and first is 0 */
     float cc = cx * cx + cy * cy + cz * cz;
-    float inv_len_c = 1.0f / CLN_SQRT(cc);
+    bool counts = cc >= FLT_MIN;
+    float inv_len_c = counts ? 1.0f / CLN_SQRT(cc) : 0.0f;
 #if CLN_WEIGHTING == CLN_UNIFORM
-    float scale = inv_len_c;
+    float first = inv_len_c, second = 1.0f;
 #elif CLN_WEIGHTING == CLN_ANGLE
-    float scale = cln_atan2_nonneg(cc * inv_len_c, ax * bx + ay * by + az * bz) * inv_len_c;
+    float first = inv_len_c, second = cln_atan2_nonneg(cc * inv_len_c, ax * bx + ay * by + az * bz);
 #elif CLN_WEIGHTING == CLN_MAX
-    /* |a| |b| from two roots: |a|^2 |b|^2 would overflow sooner */
-    float inv_ab = 1.0f / (CLN_SQRT(ax * ax + ay * ay + az * az) * CLN_SQRT(bx * bx + by * by + bz * bz));
-    float scale = inv_ab * inv_ab;
+    /* c / (|a|^2 |b|^2) = (c / (|a| |b|)) / (|a| |b|); |a| |b| from two
+     * roots (its square overflows sooner), and 1 / (|a| |b|) kept finite
+     * (below 1e-30, i.e. edges under ~1e-15, the corner adds nothing) */
+    float ab = CLN_SQRT(ax * ax + ay * ay + az * az) * CLN_SQRT(bx * bx + by * by + bz * bz);
+    float inv_ab = ab > 1e-30f ? 1.0f / ab : 0.0f;
+    float first = counts ? inv_ab : 0.0f, second = inv_ab;
 #else
 #error "CLN_WEIGHTING must be 0 (uniform), 1 (area), 2 (angle) or 3 (max)"
 #endif
-    scale = cc > 0.0f ? scale : 0.0f;
 #endif
-    *sx += scale * cx;
-    *sy += scale * cy;
-    *sz += scale * cz;
+    *sx += (cx * first) * second;
+    *sy += (cy * first) * second;
+    *sz += (cz * first) * second;
 }
 
 /* Replace s by normalize(s), or (0, 0, 0) when s is zero.  When |s|^2 would
- * leave [1e-30, 1e30], s is first scaled by 2^64 or 2^-64 (exact): sums
- * from ~1e-34 to FLT_MAX then normalize correctly.  Selects only, no
+ * leave [1e-30, 1e30], s is first scaled by 2^100 or 2^-100 (exact): any
+ * float32 sum, subnormal to FLT_MAX, then has |s|^2 in [3e-30, 2e17].  Selects only, no
  * branch and no library call, so that PoCL 3.0 can vectorize it. */
 inline void cln_normalize(float *sx, float *sy, float *sz)
 {
     float x = *sx, y = *sy, z = *sz;
     float d = x * x + y * y + z * z;
-    float f = d < 1e-30f ? 0x1p64f : (d > 1e30f ? 0x1p-64f : 1.0f);
+    float f = d < 1e-30f ? 0x1p100f : (d > 1e30f ? 0x1p-100f : 1.0f);
     x *= f;
     y *= f;
     z *= f;

@@ -35,10 +35,14 @@ __kernel void face_normals(CLN_POSITIONS positions,
     float3 p0 = CLN_POSITION(positions, faces[3 * f + 0]);
     float3 p1 = CLN_POSITION(positions, faces[3 * f + 1]);
     float3 p2 = CLN_POSITION(positions, faces[3 * f + 2]);
-    float3 c = cross(p1 - p0, p2 - p0);
+    float3 a = p1 - p0, b = p2 - p0;
+    float cx, cy, cz;
+    cln_stable_cross(a.x, a.y, a.z, b.x, b.y, b.z, &cx, &cy, &cz);
+    float3 c = (float3)(cx, cy, cz);
     float len_c = length(c);
     bool degenerate = !(len_c > 0.0f);
-    cln_store3(degenerate ? (float3)(0.0f) : c * (1.0f / len_c), f, normals);
+    /* rescaling normalize: c * (1 / |c|) would overflow for a subnormal |c| */
+    cln_store3(degenerate ? (float3)(0.0f) : cln_safe_normalize(c), f, normals);
     areas[f] = 0.5f * len_c;
 
 #if CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX
@@ -52,7 +56,8 @@ __kernel void face_normals(CLN_POSITIONS positions,
 #else
     float l01 = length(e01), l12 = length(e12), l20 = length(e20);
     float3 ab = (float3)(l01 * l20, l12 * l01, l20 * l12);
-    w = ((float3)(len_c) / ab) / ab;
+    /* (|c| / ab) / ab: no overflow; ab under 1e-30 (edges < ~1e-15) adds nothing */
+    w = select((float3)(0.0f), ((float3)(len_c) / ab) / ab, isgreater(ab, (float3)(1e-30f)));
 #endif
     cln_store3(degenerate ? (float3)(0.0f) : w, f, corner_weights);
 #endif

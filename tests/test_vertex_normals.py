@@ -90,14 +90,20 @@ def test_seed_oracle(weighting, queue):
 
 @st.composite
 def random_meshes(draw):
-    """Random vertices (small integers, so degeneracies are exact in float32,
-    or floats) and faces with repeated indices, duplicated faces and isolated
+    """Random vertices on an exact lattice (degeneracies and slivers exact in
+    float32) and faces with repeated indices, duplicated faces and isolated
     vertices."""
     n_vertices = draw(st.integers(1, 40))
+    # coordinates on a lattice (small integers, or quarters up to 64) where
+    # every float32 edge and cross product is exact, slivers included: the
+    # comparison then isolates what kappa measures (summation, weights,
+    # normalization).  Arbitrary floats would add edge rounding of
+    # ~eps |p| / |edge|, which no float32 kernel avoids and kappa does not
+    # see; slivers and scales are tested on their own below.
     if draw(st.booleans()):
         elements = st.integers(-4, 4).map(float)
     else:
-        elements = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False, width=32)
+        elements = st.integers(-256, 256).map(lambda q: q / 4.0)
     vertices = draw(hnp.arrays(np.float32, (n_vertices, 3), elements=elements))
     faces = draw(hnp.arrays(np.int64, (draw(st.integers(0, 80)), 3), elements=st.integers(0, n_vertices - 1)))
     if len(faces) and draw(st.booleans()):
@@ -219,3 +225,75 @@ def test_auto_method_picks_by_argument(queue, monkeypatch):
     clnormals.vertex_normals(vertices, faces, queue=queue)
     clnormals.vertex_normals(vertices, clnormals.Topology(faces, len(vertices)), queue=queue)
     assert used == ["gather", "fused"]
+
+
+@pytest.mark.parametrize("far", [1e3, 1e5])
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_sliver_triangles(far, weighting, queue):
+    # the corner at the far vertex has sin ~ 7e-5 (1e3) or ~7e-7 (1e5)
+    vertices = np.array([[0, 0, 0], [0, 0, 1], [23, 65.94922, far]], np.float32)
+    faces = [[2, 1, 0]]
+    expected = reference.vertex_normals(vertices.astype(np.float64), faces, weighting)
+    # the face kernel uses the two shortest edges: exact to float32 precision
+    robust = opencl_normals(vertices, faces, weighting, "gather", None, queue)
+    assert_directions_agree(robust, expected, 1e-4)
+    # the fused kernel uses each corner's own edges: within its documented
+    # bound ~eps / sin(corner) at the sharp corner, and unit everywhere
+    fused = opencl_normals(vertices, faces, weighting, "fused", None, queue)
+    assert_unit_or_zero(fused)
+    sine = np.linalg.norm(np.cross(vertices[1] - vertices[2], vertices[0] - vertices[2]).astype(np.float64)) / (
+        np.linalg.norm(vertices[1] - vertices[2]) * np.linalg.norm(vertices[0] - vertices[2])
+    )
+    assert_directions_agree(fused, expected, np.degrees(8 * np.finfo(np.float32).eps / sine))
+
+
+def test_sliver_face_normals(queue):
+    vertices = np.array([[23, 65.94922, 1e5], [0, 0, 1], [0, 0, 0]], np.float32)  # sharp corner first
+    normals = clnormals.face_normals(vertices, [[0, 1, 2]], queue=queue)
+    expected, _ = reference.face_normals(vertices.astype(np.float64), [[0, 1, 2]])
+    assert_directions_agree(normals, expected, 1e-4)
+
+
+@st.composite
+def any_coordinates(draw):
+    """Arbitrary float32 coordinates within the accepted bound (subnormals
+    included), or a lattice mesh scaled by a power of ten from 1e-40 to 1e8."""
+    shape = (draw(st.integers(1, 12)), 3)
+    if draw(st.booleans()):
+        elements = st.floats(-(2.0**29), 2.0**29, width=32, allow_subnormal=True)
+        return draw(hnp.arrays(np.float32, shape, elements=elements))
+    lattice = draw(hnp.arrays(np.float64, shape, elements=st.integers(-64, 64).map(float)))
+    return (lattice * 10.0 ** draw(st.integers(-40, 6))).astype(np.float32)
+
+
+@settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    vertices=any_coordinates(), data=st.data(), weighting=st.sampled_from(WEIGHTINGS), layout=st.sampled_from(LAYOUTS)
+)
+def test_arbitrary_coordinates_give_unit_or_zero_rows(vertices, data, weighting, layout):
+    # any accepted input: no NaN or Inf, every row unit or zero (direction
+    # accuracy is the lattice test's job; tiny faces may count as zero-area)
+    n_faces = data.draw(st.integers(0, 20))
+    faces = data.draw(hnp.arrays(np.int64, (n_faces, 3), elements=st.integers(0, len(vertices) - 1)))
+    method, reorder = layout
+    assert_unit_or_zero(opencl_normals(vertices, faces, weighting, method, reorder))
+
+
+SHAPES = {
+    "right": [[0, 0, 0], [1, 0, 0], [0, 1, 0]],
+    "sliver": [[0, 0, 0], [1, 0, 0], [1, 1e-6, 0]],
+    "oblique": [[0, 0, 0], [1, 2, 3], [-3, 1, 2]],
+    "obtuse sliver": [[0, 0, 0], [1, 0, 0], [-1, 1e-7, 0]],
+}
+
+
+@pytest.mark.parametrize("scale", [1.5e8, 1e6, 1, 1e-5, 1e-9, 1e-10, 1e-12, 1e-15, 1e-20, 1e-30, 1e-38, 1e-44])
+@pytest.mark.parametrize("shape", SHAPES)
+def test_no_nan_at_any_scale(scale, shape, queue):
+    # the factors of every weighting are ordered and guarded so that none
+    # overflows or makes 0 * Inf, down to subnormal coordinates
+    vertices = (np.array(SHAPES[shape], np.float64) * scale).astype(np.float32)
+    for weighting in WEIGHTINGS:
+        for method, reorder in LAYOUTS:
+            assert_unit_or_zero(opencl_normals(vertices, [[0, 1, 2]], weighting, method, reorder, queue))
+    assert_unit_or_zero(clnormals.face_normals(vertices, [[0, 1, 2]], queue=queue))
