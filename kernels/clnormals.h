@@ -79,7 +79,7 @@ inline float cln_atan2_nonneg(float y, float x)
 /* c = a x b, computed from the face's two shortest edges.  With e = b - a,
  * a x b = a x e = b x e exactly, but in floating point the product of two
  * edges meeting at an acute corner loses ~eps / sin(corner) of direction
- * (a sliver's sharp corner: sin ~ 1e-5 -> ~0.1 degree).  The corner between
+ * (a sliver's sharp corner: sin ~ 1e-5 -> ~0.5 degree).  The corner between
  * the two shortest edges has the largest angle (>= 60 degrees), so its
  * error stays ~eps (given exact edges a and b).  Used by face_normals.cl,
  * which computes each face once; in the fused kernel it measured ~1.4x
