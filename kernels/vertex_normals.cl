@@ -22,6 +22,16 @@
 #error "define CLN_PACKED_POSITIONS (1: packed float xyz, 0: float4)"
 #endif
 
+/* Add the contribution of the face (v, j, k) around p_v = (px, py, pz). */
+inline void cln_add_pair(CLN_POSITIONS positions, int j, int k, float px, float py, float pz,
+                         float *sx, float *sy, float *sz)
+{
+    float jx, jy, jz, kx, ky, kz;
+    CLN_LOAD_XYZ(positions, j, jx, jy, jz);
+    CLN_LOAD_XYZ(positions, k, kx, ky, kz);
+    cln_add_corner(jx - px, jy - py, jz - pz, kx - px, ky - py, kz - pz, sx, sy, sz);
+}
+
 /* vertex_normals_gather -- second stage after face_normals.
  * One work-item per internal vertex v (global size may exceed n_vertices).
  * inputs   face_normals    (F * 3) float, from face_normals
@@ -91,15 +101,13 @@ __kernel void vertex_normals_fused(CLN_POSITIONS positions,
      * end redo the last vertex and store the same bits there */
     int id = get_global_id(0);
     int v = id < n_vertices ? id : n_vertices - 1;
-    float px, py, pz, jx, jy, jz, kx, ky, kz;
+    float px, py, pz;
     float sx = 0.0f, sy = 0.0f, sz = 0.0f;
     CLN_LOAD_XYZ(positions, v, px, py, pz);
 #pragma unroll
     for (int s = 0; s < CLN_SLOTS; ++s) {
         int slot = 2 * (s * n_vertices + v); /* int pairs read as two ints: int2 loads do not vectorize */
-        CLN_LOAD_XYZ(positions, slots[slot], jx, jy, jz);
-        CLN_LOAD_XYZ(positions, slots[slot + 1], kx, ky, kz);
-        cln_add_corner(jx - px, jy - py, jz - pz, kx - px, ky - py, kz - pz, &sx, &sy, &sz);
+        cln_add_pair(positions, slots[slot], slots[slot + 1], px, py, pz, &sx, &sy, &sz);
     }
     float nx = sx, ny = sy, nz = sz;
     cln_normalize(&nx, &ny, &nz);
@@ -133,15 +141,13 @@ __kernel void vertex_normals_overflow(CLN_POSITIONS positions,
     if (i >= n_overflow_vertices)
         return;
     int v = overflow_vertices[i];
-    float px, py, pz, jx, jy, jz, kx, ky, kz;
+    float px, py, pz;
     float sx = normals[3 * v], sy = normals[3 * v + 1], sz = normals[3 * v + 2];
     CLN_LOAD_XYZ(positions, v, px, py, pz);
     int end = overflow_offsets[v + 1];
     for (int e = overflow_offsets[v]; e < end; ++e) {
         int2 jk = overflow[e];
-        CLN_LOAD_XYZ(positions, jk.x, jx, jy, jz);
-        CLN_LOAD_XYZ(positions, jk.y, kx, ky, kz);
-        cln_add_corner(jx - px, jy - py, jz - pz, kx - px, ky - py, kz - pz, &sx, &sy, &sz);
+        cln_add_pair(positions, jk.x, jk.y, px, py, pz, &sx, &sy, &sz);
     }
     cln_store_unit(sx, sy, sz, v, normals);
 }
