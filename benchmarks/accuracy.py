@@ -1,6 +1,6 @@
 """Accuracy report: every real mesh (../shared/meshes) and procedural mesh,
 every weighting and kernel path, against the float64 reference on the same
-float32 positions (DESIGN section 2: max over vertices with kappa <= 100,
+float32 positions (the accuracy rule of docs/algorithms.md: max over vertices with kappa <= 100,
 p99, and whether zero rows agree).
 
     python benchmarks/accuracy.py
@@ -12,7 +12,7 @@ import numpy as np
 import trimesh
 
 import clnormals
-from clnormals import reference
+from clnormals import metrics
 
 try:
     from benchmarks.common import SHARED_MESHES
@@ -39,7 +39,7 @@ def main() -> None:
             for method, reorder in LAYOUTS:
                 topology = clnormals.Topology(mesh.faces, len(vertices), reorder=reorder)
                 normals = clnormals.vertex_normals(vertices, topology, weighting=weighting, method=method)
-                check = reference.agreement(normals, vertices, mesh.faces, weighting)
+                check = metrics.agreement(normals, vertices, mesh.faces, weighting)
                 worst = max(worst, check["max_deg"])
                 print(
                     f"| {name} | {len(vertices):,} | {weighting} | {method}{', rcm' if reorder else ''} | "

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -28,13 +29,18 @@ import numpy as np
 import trimesh
 
 import clnormals
-from clnormals import implicit, reference
-from clnormals.opencl import default_queue
+from clnormals import implicit, metrics
+from clnormals.backends.opencl import default_queue
 
 try:  # the script runs from anywhere
     from benchmarks.common import SHARED_MESHES, machine, standard_mesh, time_call
 except ImportError:
     from common import SHARED_MESHES, machine, standard_mesh, time_call
+try:  # the analytic oracles live with the tests, in the checkout's root
+    from tests import oracles
+except ImportError:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from tests import oracles
 
 
 def real_mesh(name: str):
@@ -114,8 +120,8 @@ def accuracy(results: dict) -> None:
         matrix[:3, 3] = rng.standard_normal(3)
         moved = (vertices.astype(np.float64) @ matrix[:3, :3].T + matrix[:3, 3]).astype(np.float32)
         expected = clnormals.vertex_normals(moved, faces)
-        good = reference.condition_numbers(moved.astype(np.float64), faces, "area") <= 100
-        error = reference.angles_deg(clnormals.transform_normals(normals, matrix)[good], expected[good])
+        good = metrics.condition_numbers(moved.astype(np.float64), faces, "area") <= 100
+        error = metrics.angles_deg(clnormals.transform_normals(normals, matrix)[good], expected[good])
         worst = max(worst, float(error.max()))
     results["transform_max_deg"] = worst
     print(f"  transform_normals vs the transformed mesh's area normals, 20 random affine maps: max {worst:.2e}")
@@ -130,10 +136,10 @@ def accuracy(results: dict) -> None:
     for name, given in params.items():
         _, _, resolved = implicit.resolve(name, None, given)
         # a mesh close to the surface: points on it, jittered by 1% of its size
-        points = reference.implicit_surface_points(name, resolved, n=20000, noise=0.01).astype(np.float32)
-        error = reference.angles_deg(
+        points = oracles.implicit_surface_points(name, resolved, n=20000, noise=0.01).astype(np.float32)
+        error = metrics.angles_deg(
             clnormals.implicit_normals(points, name, params=given),
-            reference.implicit_gradients(name, points, resolved),
+            oracles.implicit_gradients(name, points, resolved),
         )
         results["implicit_max_deg"][name] = float(error.max())
         print(f"  implicit {name:9s} (central differences) vs analytic gradient: max {error.max():.2e}")

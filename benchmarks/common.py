@@ -105,7 +105,7 @@ def machine() -> dict:
     import clnormals
 
     try:
-        from clnormals.opencl import default_queue, default_reason
+        from clnormals.backends.opencl import default_queue, default_reason
 
         device = default_queue().device
         device_text = f"{device.name.strip()} on {device.platform.version.strip()} ({default_reason()})"

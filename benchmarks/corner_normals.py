@@ -24,9 +24,10 @@ import numpy as np
 import pyopencl as cl
 
 import clnormals
-from clnormals import reference
-from clnormals.opencl import default_queue
-from clnormals.opencl.device_topology import DeviceTopology
+from clnormals import metrics
+from clnormals.backends import numpy as specification
+from clnormals.backends.opencl import default_queue
+from clnormals.backends.opencl.device_topology import shared_workspace
 
 try:  # the script runs from anywhere
     from benchmarks.common import STANDARD_SIZES, copy_bandwidth, machine, standard_mesh, time_call
@@ -35,7 +36,7 @@ except ImportError:
 
 import importlib
 
-corner_stage = importlib.import_module("clnormals.opencl.corner_normals")
+corner_stage = importlib.import_module("clnormals.backends.opencl.corner_normals")
 
 CREASE = 30.0
 
@@ -48,7 +49,7 @@ def corner_floor_bytes(n_vertices: int, n_faces: int) -> int:
 
 def device_only(queue, topology, vertices, rule):
     """Kernel time: positions already on the device, normals left there."""
-    device = DeviceTopology.of(topology, queue.context)
+    device = shared_workspace(topology, queue.context)
     positions = cl.Buffer(queue.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=vertices)
     normals = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 36 * topology.n_faces)
 
@@ -108,7 +109,7 @@ def vtk_case(vertices, faces):
 
 
 def deviation(normals, expected) -> tuple[float, float]:
-    error = reference.angles_deg(np.asarray(normals, np.float64).reshape(-1, 3), expected.reshape(-1, 3))
+    error = metrics.angles_deg(np.asarray(normals, np.float64).reshape(-1, 3), expected.reshape(-1, 3))
     return float(error.max()), float(np.percentile(error, 99))
 
 
@@ -135,7 +136,7 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, reference_max: int) -> d
     crease_share = {}
     for rule in clnormals.RULES:
         kinds = np.empty(n_vertices, np.uint8)  # how many vertices take the crease path
-        device = DeviceTopology.of(topology, queue.context)
+        device = shared_workspace(topology, queue.context)
         clnormals.corner_normals(vertices, topology, crease_angle=CREASE, rule=rule, queue=queue)
         cl.enqueue_copy(queue, kinds, device.scratch("corner_kinds", n_vertices), is_blocking=True)
         crease_share[rule] = {
@@ -174,7 +175,7 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, reference_max: int) -> d
     peers["vtk vtkPolyDataNormals split (fan, uniform)"] = vtk_case(vertices, faces)
     if n_vertices <= reference_max:
         for rule in clnormals.RULES:
-            peers[f"numpy reference {rule} (f64)"] = lambda r=rule: reference.corner_normals(
+            peers[f"numpy reference {rule} (f64)"] = lambda r=rule: specification.corner_normals(
                 vertices64, faces, CREASE, "area", r
             )
     for case, fn in {**cases, **{k: v for k, v in peers.items() if v is not None}}.items():
@@ -186,7 +187,7 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, reference_max: int) -> d
     # accuracy, against the reference of each one's own rule and weighting (small meshes only)
     if n_vertices <= reference_max:
         expected = {
-            (rule, w): reference.corner_normals(vertices.astype(np.float64), faces, CREASE, w, rule)
+            (rule, w): specification.corner_normals(vertices.astype(np.float64), faces, CREASE, w, rule)
             for rule, w in (("cone", "area"), ("fan", "area"), ("fan", "uniform"))
         }
         checks = {

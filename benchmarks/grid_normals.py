@@ -9,7 +9,7 @@ named: the grid kernels with the data on the device (kernel time), the
 one-call API from host numpy to host numpy (with ``out=`` and with a fresh
 array), ``heightfield_normals``, the generic mesh path
 (``vertex_normals`` with a ``Topology`` of ``grid_to_mesh``), and the
-float64 reference.  The floor is 24 bytes per vertex (points read once,
+float64 specification.  The floor is 24 bytes per vertex (points read once,
 normals written once; 16 B/vertex for heights) at the bandwidth of a numpy
 copy in the same run.  Prints a table per size and writes
 ``grid_normals.json`` to --out (default benchmarks/results/).
@@ -27,11 +27,12 @@ import numpy as np
 import pyopencl as cl
 
 import clnormals
-from clnormals import reference
-from clnormals.opencl import default_queue
-from clnormals.opencl.device_topology import DeviceTopology
-from clnormals.opencl.grid_normals import enqueue_grid_normals
-from clnormals.opencl.vertex_normals import enqueue_vertex_normals
+from clnormals import metrics
+from clnormals.backends import numpy as specification
+from clnormals.backends.opencl import default_queue
+from clnormals.backends.opencl.device_topology import shared_workspace
+from clnormals.backends.opencl.grid_normals import enqueue_grid_normals
+from clnormals.backends.opencl.vertex_normals import enqueue_vertex_normals
 
 try:  # the script runs from anywhere
     from benchmarks.common import copy_bandwidth, interleaved_seconds, machine, time_call
@@ -64,7 +65,7 @@ def grid_device_only(queue, grid, frame: np.ndarray, weighting: str):
 
 def mesh_device_only(queue, topology, vertices: np.ndarray):
     """Kernel time of the generic fused mesh path on the same grid."""
-    device = DeviceTopology.of(topology, queue.context)
+    device = shared_workspace(topology, queue.context)
     positions = device_buffer(queue, vertices)
     normals = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 12 * topology.n_vertices)
 
@@ -113,7 +114,7 @@ def bench_size(n: int, bandwidth: float, queue, reps: int) -> dict:
         "vertex_normals(grid_to_mesh), Topology reused": lambda: clnormals.vertex_normals(
             vertices, topology, queue=queue
         ),
-        "numpy reference (float64)": lambda: reference.grid_normals(points, "area"),
+        "numpy reference (float64)": lambda: specification.grid_normals(points, grid, "area"),
     }
     result = {"n": n, "vertices": n_vertices, "floor_ms": floor_ms, "topology_build_s": topology_s, "rows": []}
     slow = {case: cases.pop(case) for case in [c for c in cases if c.startswith("numpy")]}
@@ -165,16 +166,18 @@ def accuracy(n: int = 500) -> list[dict]:
                     normals = clnormals.grid_normals(points, weighting=weighting, wrap=wrap)
                     vertices, faces = clnormals.grid_to_mesh(points, wrap=wrap)
                     vertices = vertices.astype(np.float64)
-                    expected = reference.grid_normals(points, weighting, wrap=wrap)
+                    grid = clnormals.Grid(points.shape[:2], wrap=wrap)
+                    expected = specification.grid_normals(points, grid, weighting)
                 else:
                     if wrap != (False, False):
                         continue  # periodic: the reference pads; kappa below needs the plain mesh
                     normals = clnormals.heightfield_normals(heights, weighting=weighting)
                     vertices = clnormals.grid.heightfield_points(heights.astype(np.float64), (1.0, 1.0)).reshape(-1, 3)
                     faces = clnormals.Grid((n, n)).faces()
-                    expected = reference.heightfield_normals(heights, (1.0, 1.0), weighting)
-                good = reference.condition_numbers(vertices, faces, weighting) <= 100
-                error = reference.angles_deg(normals.reshape(-1, 3)[good], expected.reshape(-1, 3)[good])
+                    grid = clnormals.Grid(heights.shape, spacing=(1.0, 1.0))
+                    expected = specification.grid_normals(heights, grid, weighting)
+                good = metrics.condition_numbers(vertices, faces, weighting) <= 100
+                error = metrics.angles_deg(normals.reshape(-1, 3)[good], expected.reshape(-1, 3)[good])
                 row = {
                     "input": kind,
                     "weighting": weighting,

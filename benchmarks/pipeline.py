@@ -32,9 +32,9 @@ import pyopencl as cl
 import trimesh
 
 import clnormals
-from clnormals import reference
-from clnormals.opencl import default_queue
-from clnormals.opencl import device_topology as device_topology_module
+from clnormals.backends import numpy as specification
+from clnormals.backends.opencl import buffers as opencl_buffers
+from clnormals.backends.opencl import default_queue
 
 try:  # the script runs from anywhere
     from benchmarks.common import STANDARD_SIZES, interleaved_seconds, machine, standard_mesh
@@ -107,7 +107,7 @@ def timeline(deform, topology, n_frames: int, path: Path, copy: bool = True) -> 
     context = default_queue().context
     queue = cl.CommandQueue(context, properties=cl.command_queue_properties.PROFILING_ENABLE)
     launches = []
-    original_launch = device_topology_module.buffers.launch
+    original_launch = opencl_buffers.launch
 
     def recording_launch(kernel, *args, **kwargs):
         event = original_launch(kernel, *args, **kwargs)
@@ -143,12 +143,12 @@ def timeline(deform, topology, n_frames: int, path: Path, copy: bool = True) -> 
 
         pipe.submit = timed_submit
         clnormals.PendingNormals.result = timed_result
-        device_topology_module.buffers.launch = recording_launch
+        opencl_buffers.launch = recording_launch
         try:
             for _ in pipe.map(frames(), copy=copy):
                 pass
         finally:
-            device_topology_module.buffers.launch = original_launch
+            opencl_buffers.launch = original_launch
             clnormals.PendingNormals.result = result
     start = min(s for _, s, _ in host)
     lanes = {"host: next frame (numpy)": 3, "host: submit (copy, checks)": 2, "host: wait for result": 1}
@@ -239,7 +239,7 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
 
     def numpy_reference(n):
         for t in range(n):
-            reference.vertex_normals(deform(t), faces, "area")
+            specification.vertex_normals(deform(t), faces, "area")
 
     slow_frames = max(2, min(n_frames, int(3e6 // len(base))))
     cases = {

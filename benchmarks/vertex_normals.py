@@ -23,10 +23,10 @@ import pyopencl as cl
 import trimesh
 
 import clnormals
-from clnormals import reference
-from clnormals.opencl import default_queue
-from clnormals.opencl.device_topology import DeviceTopology
-from clnormals.opencl.vertex_normals import enqueue_vertex_normals
+from clnormals.backends import numpy as specification
+from clnormals.backends.opencl import default_queue
+from clnormals.backends.opencl.device_topology import shared_workspace
+from clnormals.backends.opencl.vertex_normals import enqueue_vertex_normals
 
 try:  # the script runs from anywhere
     from benchmarks.common import STANDARD_SIZES, copy_bandwidth, floor_bytes, machine, standard_mesh, time_call
@@ -38,7 +38,7 @@ def peers(vertices: np.ndarray, faces: np.ndarray, slow_budget: float) -> dict:
     """Functions that recompute area-weighted (or, for trimesh, its own
     angle-weighted) normals from positions on every call."""
     found = {}
-    found["numpy reference (f64)"] = lambda: reference.vertex_normals(vertices, faces, "area")
+    found["numpy reference (f64)"] = lambda: specification.vertex_normals(vertices, faces, "area")
 
     mesh = trimesh.Trimesh(vertices, faces, process=False)
 
@@ -83,7 +83,7 @@ def peers(vertices: np.ndarray, faces: np.ndarray, slow_budget: float) -> dict:
 
 def device_only(queue, topology, vertices, weighting="area", method="fused"):
     """Kernel time with positions already on the device and normals left there."""
-    device = DeviceTopology.of(topology, queue.context)
+    device = shared_workspace(topology, queue.context)
     positions = cl.Buffer(queue.context, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=vertices)
     normals = cl.Buffer(queue.context, cl.mem_flags.WRITE_ONLY, vertices.nbytes)
 

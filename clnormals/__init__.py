@@ -1,6 +1,8 @@
 """clnormals: normals of triangle meshes, computed by OpenCL kernels.
 
-Public API (see README.md and DESIGN):
+Public API (see README.md, docs/guide.md and docs/architecture.md); every
+function that computes takes ``backend="opencl"`` (default) or ``"numpy"``
+(the float64 specification) and ``out=``:
 
 - ``vertex_normals(vertices, faces_or_topology, *, weighting="area", backend="opencl")``
 - ``face_normals(vertices, faces, *, backend="opencl", return_areas=False)``
@@ -21,7 +23,6 @@ Public API (see README.md and DESIGN):
 """
 
 from .api import (
-    BACKENDS,
     corner_normals,
     face_normals,
     grid_normals,
@@ -38,13 +39,13 @@ from .approximate import (
     transform_normals,
 )
 from .diagnose import Diagnosis, diagnose
-from .grid import DIAGONALS, Grid, grid_to_mesh
+from .grid import Grid, grid_to_mesh
 from .implicit import BUILTINS as IMPLICIT_BUILTINS
 from .implicit import ImplicitExpressionError
 from .pipeline import NormalsPipeline, PendingNormals, corner_normals_batch, vertex_normals_batch
 from .split import split_vertices
 from .topology import Topology, reorder_mesh
-from .validate import RULES, WEIGHTINGS
+from .validate import BACKENDS, DIAGONALS, RULES, WEIGHTINGS
 from .weld import weld
 
 __version__ = "0.1.0"

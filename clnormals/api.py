@@ -1,52 +1,55 @@
-"""Public functions: validate once, then dispatch to a backend.
+"""Public functions on meshes and grids: validate, look up the backend, call.
 
 ``backend="opencl"`` (default) runs the kernels in kernels/ on an OpenCL
-device; ``backend="numpy"`` runs the float64 reference (clnormals.reference)
-on the same float32-rounded positions and returns float32.  There is no
-silent fallback: without an OpenCL device the OpenCL backend raises
-``NoDeviceError``, which explains how to get one.
+device; ``backend="numpy"`` runs the float64 specification
+(clnormals.backends.numpy) on the same float32-rounded positions and returns
+float32.  There is no silent fallback: without an OpenCL device the OpenCL
+backend raises ``NoDeviceError``, which explains how to get one.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import grid as grids
-from . import reference, validate
+from . import backends, validate
+from .grid import Grid
 from .topology import Topology
+from .validate import BACKENDS
 from .weld import weld
 
-BACKENDS = ("opencl", "numpy")
+__all__ = [
+    "BACKENDS",
+    "corner_normals",
+    "face_normals",
+    "grid_normals",
+    "heightfield_normals",
+    "soup_normals",
+    "vertex_normals",
+]
 
 
-def _backend(value: str) -> str:
-    if value not in BACKENDS:
-        raise ValueError(f"backend must be one of {BACKENDS}; found {value!r}")
-    return value
+def mesh_arguments(vertices, faces_or_topology) -> tuple[np.ndarray, Topology, bool]:
+    """Validated ``(vertices (V, 3) float32, Topology, whether the caller gave
+    the Topology)`` from ``(vertices, faces or Topology)`` or ``(trimesh.Trimesh, None)``.
+    A Topology made here keeps the caller's order (a one-off call would not
+    repay reordering)."""
+    raw_vertices, raw_faces = validate.split_mesh(vertices, faces_or_topology)
+    vertices = validate.vertices(raw_vertices)
+    if isinstance(raw_faces, Topology):
+        return vertices, validate.matches(raw_faces, vertices.shape[0]), True
+    return vertices, Topology(raw_faces, vertices.shape[0], reorder=None), False
 
 
-def _queue(queue):
-    if queue is not None:
-        return queue
-    from .opencl import default_queue
-
-    return default_queue()
-
-
-def _topology(vertices: np.ndarray, faces_or_topology) -> Topology:
-    """A Topology for ``vertices``: the one given, or one built (without
-    reordering: a one-off call would not repay it) from the faces given."""
-    if isinstance(faces_or_topology, Topology):
-        if faces_or_topology.n_vertices != vertices.shape[0]:
-            raise ValueError(
-                f"vertices has {vertices.shape[0]} rows but the topology was built for "
-                f"{faces_or_topology.n_vertices} vertices"
-            )
-        return faces_or_topology
-    return Topology(faces_or_topology, vertices.shape[0], reorder=None)
-
-
-def face_normals(vertices, faces=None, *, backend: str = "opencl", queue=None, return_areas: bool = False):
+def face_normals(
+    vertices,
+    faces=None,
+    *,
+    backend: str = "opencl",
+    queue=None,
+    return_areas: bool = False,
+    out: np.ndarray | None = None,
+    areas_out: np.ndarray | None = None,
+):
     """Unit normal (and optionally area) of every face.
 
     Parameters
@@ -56,6 +59,9 @@ def face_normals(vertices, faces=None, *, backend: str = "opencl", queue=None, r
     backend : "opencl" or "numpy"
     queue : pyopencl.CommandQueue, optional (default device otherwise)
     return_areas : also return the areas
+    out : (F, 3) float32 C-contiguous array, optional: the normals are
+        written into it and it is returned
+    areas_out : (F,) float32 C-contiguous array for the areas, optional
 
     Returns
     -------
@@ -63,19 +69,10 @@ def face_normals(vertices, faces=None, *, backend: str = "opencl", queue=None, r
         (0, 0, 0) for a zero-area face
     areas : (F,) float32, ``|c| / 2`` (only with ``return_areas=True``)
     """
-    raw_vertices, raw_faces = validate.split_mesh(vertices, faces)
-    vertices = validate.vertices(raw_vertices)
-    if isinstance(raw_faces, Topology):
-        faces = _topology(vertices, raw_faces).faces
-    else:
-        faces = validate.faces(raw_faces, vertices.shape[0])
-    if _backend(backend) == "numpy":
-        normals, areas = reference.face_normals(vertices, faces)
-        normals, areas = normals.astype(np.float32), areas.astype(np.float32)
-    else:
-        from . import opencl
-
-        normals, areas = opencl.face_normals(vertices, faces, queue=_queue(queue))
+    vertices, topology, _ = mesh_arguments(vertices, faces)
+    out = validate.output_or_new(out, (topology.n_faces, 3))
+    areas_out = validate.output_or_new(areas_out, (topology.n_faces,), "areas_out")
+    normals, areas = backends.get(backend, queue).face_normals(vertices, topology, out=out, areas_out=areas_out)
     return (normals, areas) if return_areas else normals
 
 
@@ -87,6 +84,7 @@ def vertex_normals(
     backend: str = "opencl",
     queue=None,
     method: str = "auto",
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Smooth per-vertex normals ``N_v = normalize(sum_{corners at v} w n_f)``.
 
@@ -98,7 +96,7 @@ def vertex_normals(
     weighting : "area" (default; equals summing unnormalized face normals),
         "angle" (Thürmer-Wüthrich; trimesh's and Blender's default),
         "uniform" (Gouraud), or "max" (Max 1999, exact on spheres)
-    backend : "opencl" (default) or "numpy" (float64 reference)
+    backend : "opencl" (default) or "numpy" (float64 specification)
     queue : pyopencl.CommandQueue, optional (default device otherwise)
     method : OpenCL only: "fused" (one kernel over per-vertex face pairs),
         "gather" (face kernel, then a CSR gather), or "auto" (default):
@@ -106,25 +104,20 @@ def vertex_normals(
         raw faces, whose one-off call would not repay the fused layout's
         build.  All compute the same definition (results differ in the last
         bits only); the same call always gives the same bits.
+    out : (V, 3) float32 C-contiguous array, optional: written and returned
+        instead of a new array
 
     Returns
     -------
     (V, 3) float32, C-contiguous, in the caller's vertex order: unit rows, or
     (0, 0, 0) for a vertex with no face of non-zero area.
     """
-    raw_vertices, raw_faces = validate.split_mesh(vertices, faces_or_topology)
-    vertices = validate.vertices(raw_vertices)
+    vertices, topology, kept = mesh_arguments(vertices, faces_or_topology)
     weighting = validate.weighting(weighting)
-    topology = _topology(vertices, raw_faces)
-    if _backend(backend) == "numpy":
-        return reference.vertex_normals(vertices, topology.faces, weighting).astype(np.float32)
-    from . import opencl
-
-    if method == "auto":
-        method = "fused" if isinstance(raw_faces, Topology) else "gather"
-    if method not in opencl.METHODS:
-        raise ValueError(f"method must be one of {(*opencl.METHODS, 'auto')}; found {method!r}")
-    return opencl.vertex_normals(vertices, topology, weighting, queue=_queue(queue), method=method)
+    if validate.method(method) == "auto":
+        method = "fused" if kept else "gather"
+    out = validate.output_or_new(out, (topology.n_vertices, 3))
+    return backends.get(backend, queue).vertex_normals(vertices, topology, weighting, method=method, out=out)
 
 
 def corner_normals(
@@ -138,7 +131,7 @@ def corner_normals(
     queue=None,
     out: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Crease-aware normals, one per corner (DESIGN section 3.3).
+    """Crease-aware normals, one per corner (docs/algorithms.md).
 
     Two faces are smooth to each other when their normals differ by at most
     ``crease_angle``, i.e. ``n_f . n_g > cos(crease_angle)`` (the seed's
@@ -164,7 +157,7 @@ def corner_normals(
     weighting : "area" (default), "angle", "uniform" or "max", as for
         vertex_normals
     rule : "cone" (default) or "fan"
-    backend : "opencl" (default) or "numpy" (float64 reference)
+    backend : "opencl" (default) or "numpy" (float64 specification)
     queue : pyopencl.CommandQueue, optional
     out : (F, 3, 3) float32 C-contiguous array, optional: written and
         returned instead of a new array (in a loop this saves allocating,
@@ -175,18 +168,12 @@ def corner_normals(
     (F, 3, 3) float32, C-contiguous: row [f, k] is the normal of corner k of
     face f; unit rows, or (0, 0, 0) where no face contributes.
     """
-    raw_vertices, raw_faces = validate.split_mesh(vertices, faces_or_topology)
-    vertices = validate.vertices(raw_vertices)
+    vertices, topology, _ = mesh_arguments(vertices, faces_or_topology)
     crease_angle = validate.crease_angle(crease_angle)
     weighting = validate.weighting(weighting)
     rule = validate.rule(rule)
-    topology = _topology(vertices, raw_faces)
-    out = validate.output(out, (topology.n_faces, 3, 3))
-    if _backend(backend) == "numpy":
-        return _into(reference.corner_normals(vertices, topology.faces, crease_angle, weighting, rule), out)
-    from . import opencl
-
-    return opencl.corner_normals(vertices, topology, crease_angle, weighting, rule, queue=_queue(queue), out=out)
+    out = validate.output_or_new(out, (topology.n_faces, 3, 3))
+    return backends.get(backend, queue).corner_normals(vertices, topology, crease_angle, weighting, rule, out=out)
 
 
 def soup_normals(
@@ -198,15 +185,20 @@ def soup_normals(
     tolerance: float = 0.0,
     backend: str = "opencl",
     queue=None,
+    out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Normals of an un-indexed triangle list (an STL-style soup), one per
-    input corner (DESIGN section 3.2).
+    input corner (docs/algorithms.md).
 
     Corners at the same position share a vertex (see ``weld``; the caller's
     array is not changed).  Then each corner gets its vertex's smooth normal
     (``crease_angle=None``) or its crease-aware corner normal (see
     ``corner_normals``).  With ``tolerance > 0`` normals are computed on the
     welded positions (each point moved to its group's representative).
+
+    ``crease_angle`` defaults to None, unlike ``corner_normals``' 30: here
+    None selects the other operation (smooth normals, the seed's default for
+    soups), which ``corner_normals`` has as ``vertex_normals``.
 
     Parameters
     ----------
@@ -215,31 +207,35 @@ def soup_normals(
     crease_angle : None (fully smooth, default) or degrees in [0, 180]
     weighting, rule, backend, queue : as for ``corner_normals``
     tolerance : welding tolerance, a fraction of the bounding-box diagonal
+    out : float32 C-contiguous array of the input's shape, optional
 
     Returns
     -------
     float32 array of the input's shape: the normal of every input corner
     """
-    array = np.asarray(triangles)
-    if not (array.ndim == 3 and array.shape[1:] == (3, 3)) and not (
-        array.ndim == 2 and array.shape[1] == 3 and array.shape[0] % 3 == 0
-    ):
-        raise ValueError(f"triangles must have shape (T, 3, 3) or (3T, 3); found shape {array.shape}")
-    corners = validate.vertices(array.reshape(-1, 3), "triangles")
+    shape, corners = validate.triangles(triangles)
     weighting = validate.weighting(weighting)
     rule = validate.rule(rule)
     if crease_angle is not None:
         crease_angle = validate.crease_angle(crease_angle)
+    out = validate.output_or_new(out, shape)
     points, index = weld(corners, tolerance)
     faces = index.reshape(-1, 3)
     if crease_angle is None:
         smooth = vertex_normals(points, faces, weighting=weighting, backend=backend, queue=queue)
-        result = smooth[index]
+        np.take(smooth, index, axis=0, out=out.reshape(-1, 3))
     else:
-        result = corner_normals(
-            points, faces, crease_angle=crease_angle, weighting=weighting, rule=rule, backend=backend, queue=queue
+        corner_normals(
+            points,
+            faces,
+            crease_angle=crease_angle,
+            weighting=weighting,
+            rule=rule,
+            backend=backend,
+            queue=queue,
+            out=out.reshape(-1, 3, 3),
         )
-    return np.ascontiguousarray(result.reshape(array.shape))
+    return out
 
 
 def grid_normals(
@@ -253,7 +249,7 @@ def grid_normals(
     out: np.ndarray | None = None,
 ) -> np.ndarray:
     """Smooth vertex normals of a regular grid of points (terrain, cloth,
-    parametric patches), with no adjacency list (DESIGN section 3.5).
+    parametric patches), with no adjacency list (docs/algorithms.md).
 
     Each quad (i, j), (i, j+1), (i+1, j+1), (i+1, j) is split into two
     triangles along ``diagonal`` (see clnormals.grid); the result equals
@@ -269,7 +265,7 @@ def grid_normals(
         column to the first, or both (a torus); a wrapped axis needs >= 3
         vertices
     diagonal : "main" (along (i, j)-(i+1, j+1), default) or "anti"
-    backend : "opencl" (default) or "numpy" (float64 reference)
+    backend : "opencl" (default) or "numpy" (float64 specification)
     queue : pyopencl.CommandQueue, optional
     out : (H, W, 3) float32 C-contiguous array, optional: written and
         returned instead of a new array (in a loop this saves allocating it,
@@ -280,15 +276,9 @@ def grid_normals(
     (H, W, 3) float32, C-contiguous: unit rows, or (0, 0, 0) where no
     triangle has area (a 1 x N grid, collapsed quads).
     """
-    points = grids.grid_points(points)
-    grid = grids.Grid(points.shape[:2], diagonal=diagonal, wrap=wrap)
-    weighting = validate.weighting(weighting)
-    out = validate.output(out, (*grid.shape, 3))
-    if _backend(backend) == "numpy":
-        return _into(reference.grid_normals(points, weighting, grid.diagonal, grid.wrap), out)
-    from .opencl.grid_normals import grid_normals as opencl_grid_normals
-
-    return opencl_grid_normals(points, grid, weighting, queue=_queue(queue), out=out)
+    points = validate.grid_points(points)
+    grid = Grid(points.shape[:2], diagonal=diagonal, wrap=wrap)
+    return _grid(points, grid, weighting, backend, queue, out)
 
 
 def heightfield_normals(
@@ -321,20 +311,12 @@ def heightfield_normals(
     -------
     (H, W, 3) float32, C-contiguous unit rows (a 1 x 1 grid gives (0, 0, 0)).
     """
-    heights = grids.grid_heights(heights)
-    grid = grids.Grid(heights.shape, diagonal=diagonal, wrap=wrap, spacing=spacing)
+    heights = validate.grid_heights(heights)
+    grid = Grid(heights.shape, diagonal=diagonal, wrap=wrap, spacing=spacing)
+    return _grid(heights, grid, weighting, backend, queue, out)
+
+
+def _grid(frame: np.ndarray, grid: Grid, weighting: str, backend: str, queue, out) -> np.ndarray:
     weighting = validate.weighting(weighting)
-    out = validate.output(out, (*grid.shape, 3))
-    if _backend(backend) == "numpy":
-        return _into(reference.heightfield_normals(heights, grid.spacing, weighting, grid.diagonal, grid.wrap), out)
-    from .opencl.grid_normals import grid_normals as opencl_grid_normals
-
-    return opencl_grid_normals(heights, grid, weighting, queue=_queue(queue), out=out)
-
-
-def _into(result: np.ndarray, out: np.ndarray | None) -> np.ndarray:
-    """``result`` as float32, written into ``out`` when one is given."""
-    if out is None:
-        return np.ascontiguousarray(result, dtype=np.float32)
-    out[...] = result
-    return out
+    out = validate.output_or_new(out, (*grid.shape, 3))
+    return backends.get(backend, queue).grid_normals(frame, grid, weighting, out=out)

@@ -1,61 +1,42 @@
-"""Normals without adjacency (DESIGN 3.6): sphere and implicit-surface
-approximations, concavity signs, normal transforms, and how good an
-approximation is.
+"""Normals without adjacency (docs/algorithms.md): sphere and
+implicit-surface approximations, concavity signs, normal transforms, and how
+good an approximation is.
 
-Every function validates its input here and dispatches to the OpenCL
-kernels (default) or the float64 reference (``backend="numpy"``).
+As in clnormals.api: validate, look up the backend (the OpenCL kernels by
+default, the float64 specification with ``backend="numpy"``), call.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import concavity, implicit, reference, validate
-from .api import _backend, _queue, vertex_normals
+from . import backends, implicit, metrics, validate
+from .api import mesh_arguments, vertex_normals
 
 
-def _center(vertices: np.ndarray, center) -> np.ndarray:
-    if center is None:
-        return vertices.astype(np.float64).mean(axis=0) if len(vertices) else np.zeros(3)
-    array = np.asarray(center, np.float64)
-    if array.shape != (3,) or not np.isfinite(array).all():
-        raise ValueError(f"center must be 3 finite numbers; found {center!r}")
-    return array
-
-
-def _signs(signs, n_vertices: int) -> np.ndarray | None:
-    if signs is None:
-        return None
-    array = np.asarray(signs)
-    if array.shape != (n_vertices,):
-        raise ValueError(f"signs must have shape ({n_vertices},); found {array.shape}")
-    if not np.isin(array, (-1, 1)).all():
-        raise ValueError("signs must be +1 or -1 (see concavity_signs)")
-    return array.astype(np.int8)
-
-
-def sphere_normals(vertices, center=None, signs=None, *, backend: str = "opencl", queue=None) -> np.ndarray:
+def sphere_normals(
+    vertices, center=None, signs=None, *, backend: str = "opencl", queue=None, out: np.ndarray | None = None
+) -> np.ndarray:
     """The sphere approximation ``n = sign * normalize(p - center)``.
 
     Parameters
     ----------
-    vertices : (V, 3) float array_like
+    vertices : (V, 3) float array_like, or a trimesh.Trimesh (its vertices)
     center : (3,) float, default the centroid of the vertices (``fit_sphere``
         gives a better one for a sphere-like mesh)
     signs : (V,) of +1 / -1 (``concavity_signs``), default all +1
+    backend, queue : as for vertex_normals
+    out : (V, 3) float32 C-contiguous array to write into, optional
 
     Returns
     -------
     (V, 3) float32 unit rows; (0, 0, 0) for a vertex at the center.
     """
-    vertices = validate.vertices(vertices)
-    center = _center(vertices, center)
-    signs = _signs(signs, len(vertices))
-    if _backend(backend) == "numpy":
-        return reference.sphere_normals(vertices, center, signs).astype(np.float32)
-    from .opencl import approximate
-
-    return approximate.sphere_normals(vertices, center, signs, queue=_queue(queue))
+    vertices = validate.vertices(_points_of(vertices))
+    center = validate.center(center, vertices)
+    signs = validate.signs(signs, len(vertices))
+    out = validate.output_or_new(out, vertices.shape)
+    return backends.get(backend, queue).sphere_normals(vertices, center, signs, out=out)
 
 
 def fit_sphere(vertices) -> tuple[np.ndarray, float]:
@@ -65,14 +46,15 @@ def fit_sphere(vertices) -> tuple[np.ndarray, float]:
 
     Parameters
     ----------
-    vertices : (V, 3) float array_like, at least 4 points not on one plane
+    vertices : (V, 3) float array_like, at least 4 points not on one plane;
+        or a trimesh.Trimesh (its vertices)
 
     Returns
     -------
     center : (3,) float64
     radius : float
     """
-    points = validate.vertices(vertices).astype(np.float64)
+    points = validate.vertices(_points_of(vertices)).astype(np.float64)
     offset = points.mean(axis=0) if len(points) else np.zeros(3)
     local = points - offset  # centered for conditioning
     system = np.column_stack([2 * local, np.ones(len(local))])
@@ -83,7 +65,9 @@ def fit_sphere(vertices) -> tuple[np.ndarray, float]:
     return center + offset, float(np.sqrt(max(solution[3] + center @ center, 0.0)))
 
 
-def concavity_signs(vertices, faces, center=None, *, backend: str = "opencl", queue=None) -> np.ndarray:
+def concavity_signs(
+    vertices, faces=None, center=None, *, backend: str = "opencl", queue=None, out: np.ndarray | None = None
+) -> np.ndarray:
     """Per vertex, +1 where moving from the vertex towards the center enters
     the solid (so the outward normal points away from the center), -1 where
     it leaves it: ``inside(center) XOR (odd number of mesh crossings on the
@@ -105,32 +89,37 @@ def concavity_signs(vertices, faces, center=None, *, backend: str = "opencl", qu
     exact tests at ~4 ns each on PoCL with 2 cores here (the 35k-vertex,
     70k-face bunny: ~10 s; spot, 2.9k x 5.9k: 0.1 s).  No acceleration
     structure (grid, BVH) is built, so beyond ~1e9 vertex-face pairs the
-    time grows in proportion; the numpy reference is ~100x slower still.
+    time grows in proportion; the numpy backend is ~100x slower still.
 
     Parameters
     ----------
-    vertices : (V, 3) float array_like
-    faces : (F, 3) int array_like, consistently wound
+    vertices : (V, 3) float array_like, or a trimesh.Trimesh (then omit faces)
+    faces : (F, 3) int array_like, consistently wound; or a Topology
     center : (3,) float, default the centroid of the vertices
+    backend, queue : as for vertex_normals
+    out : (V,) int8 C-contiguous array to write into, optional
 
     Returns
     -------
     (V,) int8 of +1 / -1.
     """
-    vertices = validate.vertices(vertices)
-    faces = validate.faces(faces, len(vertices))
-    center = _center(vertices, center)
-    if _backend(backend) == "numpy":
-        return reference.concavity_signs(vertices, faces, center)
-    from .opencl import approximate
-
-    grid_points, grid_center = concavity.quantize(vertices, center)
-    corners = grid_points[faces]
-    inside = concavity.center_inside(grid_center, corners, faces)
-    return approximate.concavity_signs(grid_points, corners, faces, grid_center, inside, queue=_queue(queue))
+    vertices, topology, _ = mesh_arguments(vertices, faces)
+    center = validate.center(center, vertices)
+    out = validate.output_or_new(out, (len(vertices),), dtype=np.int8)
+    return backends.get(backend, queue).concavity_signs(vertices, topology, center, out=out)
 
 
-def implicit_normals(vertices, f: str, grad: str | None = None, params: dict | None = None, *, step=None, queue=None):
+def implicit_normals(
+    vertices,
+    f: str,
+    grad: str | None = None,
+    params: dict | None = None,
+    *,
+    step=None,
+    backend: str = "opencl",
+    queue=None,
+    out: np.ndarray | None = None,
+):
     """Normals of a mesh close to an implicit surface f(p) = 0: the
     normalized gradient of f at each vertex, computed by an OpenCL kernel
     built once per expression (cached).
@@ -149,6 +138,11 @@ def implicit_normals(vertices, f: str, grad: str | None = None, params: dict | N
         const float / float3 (a built-in's defaults fill the rest)
     step : central-difference step, default 1e-3 times the bounding-box
         diagonal of the vertices
+    backend : "opencl" (default) or "numpy": the float64 central
+        differences of a built-in's f (an OpenCL C expression or ``grad``
+        needs OpenCL: ValueError)
+    queue : as for vertex_normals
+    out : (V, 3) float32 C-contiguous array to write into, optional
 
     Returns
     -------
@@ -156,17 +150,14 @@ def implicit_normals(vertices, f: str, grad: str | None = None, params: dict | N
     finite.  A build error in an expression raises ImplicitExpressionError
     (a ValueError) with the expression and the compiler log.
     """
-    vertices = validate.vertices(vertices)
-    f, grad, params = implicit.resolve(f, grad, params)
+    vertices = validate.vertices(_points_of(vertices))
+    surface = implicit.surface(f, grad, params)
     if step is None:
         diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0))) if len(vertices) else 0.0
         step = 1e-3 * diagonal if diagonal > 0 else 1e-3
-    step = validate._real_number(step, "step")
-    if not step > 0 or np.float32(step) == 0:
-        raise ValueError(f"step must be > 0; found {step}")
-    from .opencl import approximate
-
-    return approximate.implicit_normals(vertices, f, grad, params, step, queue=_queue(queue))
+    step = validate.positive_step(step)
+    out = validate.output_or_new(out, vertices.shape)
+    return backends.get(backend, queue).implicit_normals(vertices, surface, step, out=out)
 
 
 def approximation_error(
@@ -177,7 +168,8 @@ def approximation_error(
 
     Parameters
     ----------
-    vertices : (V, 3), faces : (F, 3)
+    vertices : (V, 3), faces : (F, 3) or a Topology; or a trimesh.Trimesh
+        and None
     approx_normals : (V, 3) float, e.g. from sphere_normals
     weighting : of the mesh's vertex normals
     bins : histogram bins over [0, 180] degrees
@@ -188,15 +180,14 @@ def approximation_error(
     (counts) and ``bin_edges`` (degrees), ``compared`` (vertices where both
     normals are non-zero) and ``skipped`` (the others).
     """
-    vertices = validate.vertices(vertices)
+    vertices, topology, _ = mesh_arguments(vertices, faces)
     approx = validate.vertices(approx_normals, "approx_normals")
     if approx.shape != vertices.shape:
         raise ValueError(f"approx_normals must have shape {vertices.shape}; found {approx.shape}")
-    if not isinstance(bins, (int, np.integer)) or bins < 1:
-        raise ValueError(f"bins must be a positive integer; found {bins!r}")
-    mesh = vertex_normals(vertices, faces, weighting=weighting, backend=backend, queue=queue)
+    bins = validate.positive_integer(bins, "bins")
+    mesh = vertex_normals(vertices, topology, weighting=weighting, backend=backend, queue=queue)
     both = np.any(mesh != 0, axis=1) & np.any(approx != 0, axis=1)
-    error = reference.angles_deg(approx[both], mesh[both])
+    error = metrics.angles_deg(approx[both], mesh[both])
     counts, edges = np.histogram(error, bins=bins, range=(0.0, 180.0))
     stats = {"mean": 0.0, "p50": 0.0, "p95": 0.0, "max": 0.0}
     if error.size:
@@ -215,7 +206,9 @@ def approximation_error(
     }
 
 
-def transform_normals(normals, matrix, *, backend: str = "opencl", queue=None) -> np.ndarray:
+def transform_normals(
+    normals, matrix, *, backend: str = "opencl", queue=None, out: np.ndarray | None = None
+) -> np.ndarray:
     """Normals of a transformed mesh without recomputing them: the inverse
     transpose of the matrix's 3x3 part, as ``normalize(det(M) M^-T n)`` (the
     cofactor matrix, defined for singular M too).  This is exactly how the
@@ -229,6 +222,8 @@ def transform_normals(normals, matrix, *, backend: str = "opencl", queue=None) -
     normals : (V, 3) float, or (K, V, 3) (one set per instance)
     matrix : (3, 3) or (4, 4) float (the 3x3 part is used), or (K, 3, 3) /
         (K, 4, 4), one per instance
+    backend, queue : as for vertex_normals
+    out : float32 C-contiguous array of the result's shape, optional
 
     Returns
     -------
@@ -236,7 +231,7 @@ def transform_normals(normals, matrix, *, backend: str = "opencl", queue=None) -
     rows, or (0, 0, 0) for a zero normal or where a singular matrix maps
     a normal to zero.
     """
-    matrices, batched = _matrices(matrix)
+    matrices, batched = validate.matrices(matrix)
     array = np.asarray(normals)
     if array.ndim not in (2, 3) or array.shape[-1] != 3:
         raise ValueError(f"normals must have shape (V, 3) or (K, V, 3); found {array.shape}")
@@ -245,24 +240,13 @@ def transform_normals(normals, matrix, *, backend: str = "opencl", queue=None) -
         raise ValueError(f"normals has {array.shape[0]} instances but matrix has {len(matrices)}")
     if array.ndim == 3 and not batched:
         matrices = np.broadcast_to(matrices, (array.shape[0], 3, 3))
-    if _backend(backend) == "numpy":
-        result = reference.transform_normals(flat, matrices).astype(np.float32)
-    else:
-        from .opencl import approximate
-
-        cofactors = reference.cofactors(matrices)
-        largest = np.abs(cofactors).max(axis=(1, 2), keepdims=True)
-        scaled = np.divide(cofactors, largest, out=np.zeros_like(cofactors), where=largest > 0)
-        result = approximate.transform_normals(flat, scaled, queue=_queue(queue))
-    return result if (batched or array.ndim == 3) else result[0]
+    shape = (len(matrices), *array.shape[-2:])
+    one = not (batched or array.ndim == 3)  # the caller's shape is (V, 3): no instance axis
+    out = validate.output_or_new(out, shape[1:] if one else shape)
+    backends.get(backend, queue).transform_normals(flat, matrices, out=out[None] if one else out)
+    return out
 
 
-def _matrices(matrix) -> tuple[np.ndarray, bool]:
-    """(K, 3, 3) float64 3x3 parts, and whether a batch was given."""
-    array = np.asarray(matrix, np.float64)
-    if array.ndim not in (2, 3) or array.shape[-2:] not in ((3, 3), (4, 4)):
-        raise ValueError(f"matrix must have shape (3, 3), (4, 4), (K, 3, 3) or (K, 4, 4); found {array.shape}")
-    if not np.isfinite(array).all():
-        raise ValueError("matrix must be finite")
-    batched = array.ndim == 3
-    return array.reshape(-1, *array.shape[-2:])[:, :3, :3], batched
+def _points_of(vertices):
+    """The vertices of a ``trimesh.Trimesh``, or ``vertices`` itself."""
+    return vertices.vertices if validate.is_mesh(vertices) else vertices

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .validate import BACKENDS, RULES, WEIGHTINGS
+
 SUBCOMMANDS = ("info", "demo", "preview", "bench")
 
 
@@ -26,7 +28,7 @@ def _info(_args) -> int:
     import trimesh
 
     import clnormals
-    from clnormals import opencl
+    from clnormals.backends import opencl
 
     print(
         f"clnormals {clnormals.__version__}, numpy {np.__version__}, pyopencl {cl.VERSION_TEXT}, "
@@ -91,7 +93,9 @@ def twist(vertices: np.ndarray, t: int) -> np.ndarray:
 
 def _demo(args) -> int:
     import clnormals
-    from clnormals import opencl, reference
+    from clnormals import metrics
+    from clnormals.backends import numpy as specification
+    from clnormals.backends import opencl
     from clnormals.preview import preview
 
     try:
@@ -119,8 +123,8 @@ def _demo(args) -> int:
         opencl_ms = _median_ms(
             lambda w=weighting: clnormals.vertex_normals(vertices, topology, weighting=w, queue=queue), 9
         )
-        numpy_ms = _median_ms(lambda w=weighting: reference.vertex_normals(vertices, faces, w), 1)
-        check = reference.agreement(normals, vertices, faces, weighting)
+        numpy_ms = _median_ms(lambda w=weighting: specification.vertex_normals(vertices, faces, w), 1)
+        check = metrics.agreement(normals, vertices, faces, weighting)
         ok = check["max_deg"] <= 0.01 and check["p99_deg"] <= 1e-3 and np.isfinite(normals).all()
         failed |= not ok
         print(
@@ -131,22 +135,22 @@ def _demo(args) -> int:
     corners = clnormals.corner_normals(vertices, topology, crease_angle=30.0, queue=queue)
     opencl_ms = _median_ms(lambda: clnormals.corner_normals(vertices, topology, crease_angle=30.0, queue=queue), 5)
     start = time.perf_counter()
-    expected = reference.corner_normals(vertices, faces, 30.0)
+    expected = specification.corner_normals(vertices, faces, 30.0)
     numpy_ms = 1e3 * (time.perf_counter() - start)
-    error = reference.angles_deg(corners.reshape(-1, 3), expected.reshape(-1, 3))
+    error = metrics.angles_deg(corners.reshape(-1, 3), expected.reshape(-1, 3))
     ok = error.max() <= 0.01 and np.isfinite(corners).all()
     failed |= not ok
     print(
         f"{'corner, 30 deg, cone':24s} {opencl_ms:10.2f} {numpy_ms:9.1f} {numpy_ms / opencl_ms:7.0f}x "
         f"{error.max():12.2e} {np.percentile(error, 99):12.2e} {error.size:10,d}{'' if ok else '  <-- outside'}"
     )
-    print("agreement: OpenCL float32 vs the float64 reference on the same float32 positions (vertex: kappa <= 100)")
+    print("agreement: OpenCL float32 vs the float64 specification on the same float32 positions (vertex: kappa <= 100)")
     frames = [twist(vertices, t) for t in range(30)]
     with clnormals.NormalsPipeline(topology, queue=queue) as pipe:
         start = time.perf_counter()
         results = list(pipe.map(frames, copy=False))
         seconds = time.perf_counter() - start
-    worst = max(reference.agreement(results[t], frames[t], faces, "area")["max_deg"] for t in (0, 10, 29))
+    worst = max(metrics.agreement(results[t], frames[t], faces, "area")["max_deg"] for t in (0, 10, 29))
     failed |= worst > 0.01
     print(
         f"\ndeforming loop (twist), NormalsPipeline.map: {len(frames)} frames in {1e3 * seconds:.0f} ms, "
@@ -170,7 +174,7 @@ def _queue_for(device_index: int | None):
         return None
     import pyopencl as cl
 
-    from clnormals import opencl
+    from clnormals.backends import opencl
 
     devices = opencl.all_devices()
     if not 0 <= device_index < len(devices):
@@ -205,11 +209,11 @@ def _convert(argv) -> int:
     )
     parser.add_argument("inputs", nargs="+", metavar="FILE", help="mesh files, or folders of them")
     parser.add_argument("-o", "--output", help="output file (one input) or folder (several); default: NAME_normals.EXT")
-    parser.add_argument("--weighting", default="area", choices=("area", "angle", "uniform", "max"))
+    parser.add_argument("--weighting", default="area", choices=WEIGHTINGS)
     parser.add_argument("--crease", type=float, metavar="DEG", help="crease-aware corner normals (vertices split)")
-    parser.add_argument("--rule", default="cone", choices=("cone", "fan"), help="crease rule (with --crease)")
+    parser.add_argument("--rule", default="cone", choices=RULES, help="crease rule (with --crease)")
     parser.add_argument("--weld", type=float, metavar="TOL", help="merge points within TOL x bbox diagonal first")
-    parser.add_argument("--backend", default="opencl", choices=("opencl", "numpy"))
+    parser.add_argument("--backend", default="opencl", choices=BACKENDS)
     parser.add_argument("--device", type=int, metavar="N", help="OpenCL device N of clnormals info")
     parser.add_argument("--overwrite", action="store_true", help="allow writing over an input file")
     args = parser.parse_args(argv)
@@ -317,8 +321,8 @@ def main(argv=None) -> int:
     view.add_argument("file")
     view.add_argument("-o", "--output", default="preview.png")
     view.add_argument("--crease", type=float, default=30.0, metavar="DEG")
-    view.add_argument("--weighting", default="area", choices=("area", "angle", "uniform", "max"))
-    view.add_argument("--rule", default="cone", choices=("cone", "fan"))
+    view.add_argument("--weighting", default="area", choices=WEIGHTINGS)
+    view.add_argument("--rule", default="cone", choices=RULES)
     view.add_argument("--size", type=int, default=400, help="panel size in pixels")
     bench = commands.add_parser("bench", help="the vertex-normal benchmark at one standard size")
     bench.add_argument("--size", default="bunny", choices=("bunny", "bunny-sub2", "bunny-sub3", "bunny-sub4"))

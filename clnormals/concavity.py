@@ -1,6 +1,6 @@
 """Exact segment-crossing parity on a quantized copy of a mesh: the
-definition behind ``concavity_signs`` (DESIGN 3.6), shared by the reference
-and the OpenCL backend.
+definition behind ``concavity_signs`` (docs/algorithms.md), shared by both
+backends.
 
 Points are snapped to an integer grid of 2**19 steps across the bounding box
 of the vertices and the center, so every orientation test is an exact int64

@@ -102,8 +102,8 @@ def convert(source, target, options: Options) -> Report:
 
 def _device_name(options: Options) -> str:
     if options.backend == "numpy":
-        return "numpy (float64 reference)"
-    from .opencl import default_queue
+        return "numpy (float64 specification)"
+    from .backends.opencl import default_queue
 
     queue = options.queue or default_queue()
     return queue.device.name.strip()

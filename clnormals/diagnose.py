@@ -52,20 +52,21 @@ class Diagnosis:
         return ", ".join(f"{value:,} {name}" for name, value in self.counts().items())
 
 
-def diagnose(vertices, faces) -> Diagnosis:
+def diagnose(vertices, faces=None) -> Diagnosis:
     """Degenerate faces, isolated vertices, and boundary, non-manifold and
     inconsistently wound edges of a triangle mesh (vectorized: sorts, no
     Python loop over elements).
 
     Parameters
     ----------
-    vertices : (V, 3) float array_like
+    vertices : (V, 3) float array_like, or a trimesh.Trimesh (then omit faces)
     faces : (F, 3) int array_like
 
     Returns
     -------
     Diagnosis
     """
+    vertices, faces = validate.split_mesh(vertices, faces, "faces")
     vertices = validate.vertices(vertices).astype(np.float64)
     faces = validate.faces(faces, len(vertices)).astype(np.int64)
     corners = vertices[faces]

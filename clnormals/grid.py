@@ -1,5 +1,5 @@
 r"""Regular grids (terrain, heightfields, cloth): normals without an adjacency
-list (DESIGN 3.5).
+list (docs/algorithms.md).
 
 A grid has H rows and W columns of vertices; vertex (i, j) is row i, column
 j, and vertex number ``i * W + j`` of the equivalent triangle mesh.  Quad
@@ -34,21 +34,12 @@ import numpy as np
 
 from . import validate
 
-DIAGONALS = ("main", "anti")
-"""Quad splits: ``main`` along (i, j)-(i+1, j+1), ``anti`` along (i, j+1)-(i+1, j)."""
-
 NEIGHBOURS = {
     "main": ((0, 1), (1, 1), (1, 0), (0, -1), (-1, -1), (-1, 0)),
     "anti": ((0, 1), (1, 0), (1, -1), (0, -1), (-1, 0), (-1, 1)),
 }
 """(di, dj) of the 6 neighbours of a vertex, counter-clockwise: its
 triangles are (v, n_k, n_(k+1) mod 6) whenever both neighbours exist."""
-
-
-def _diagonal(value: str) -> str:
-    if not isinstance(value, str) or value not in DIAGONALS:
-        raise ValueError(f"diagonal must be one of {DIAGONALS}; found {value!r}")
-    return value
 
 
 class Grid:
@@ -68,18 +59,10 @@ class Grid:
     """
 
     def __init__(self, shape, *, diagonal: str = "main", wrap=(False, False), spacing=None):
-        try:
-            height, width = (int(n) for n in shape)
-        except (TypeError, ValueError):
-            raise TypeError(f"shape must be (H, W), two integers; found {shape!r}") from None
-        if height < 1 or width < 1:
-            raise ValueError(f"a grid needs at least one row and one column; found shape {(height, width)}")
-        if height * width > validate.MAX_VERTICES:
-            raise ValueError(f"at most {validate.MAX_VERTICES} grid vertices are supported; found {height * width}")
-        self.shape = (height, width)
-        self.diagonal = _diagonal(diagonal)
-        self.wrap = _wrap(wrap, self.shape)
-        self.spacing = None if spacing is None else _spacing(spacing)
+        self.shape = validate.grid_shape(shape)
+        self.diagonal = validate.diagonal(diagonal)
+        self.wrap = validate.wrap(wrap, self.shape)
+        self.spacing = None if spacing is None else validate.spacing(spacing)
 
     @property
     def n_vertices(self) -> int:
@@ -111,33 +94,6 @@ class Grid:
         return f"Grid({self.shape}, diagonal={self.diagonal!r}, wrap={self.wrap}{spacing})"
 
 
-def _wrap(value, shape) -> tuple[bool, bool]:
-    try:
-        rows, columns = value
-    except (TypeError, ValueError):
-        raise TypeError(f"wrap must be (bool, bool); found {value!r}") from None
-    wrap = (bool(rows), bool(columns))
-    for axis, (wrapped, size) in enumerate(zip(wrap, shape, strict=True)):
-        if wrapped and size < 3:
-            name = ("rows", "columns")[axis]
-            raise ValueError(f"wrapping the {name} needs at least 3 of them; found {size}")
-    return wrap
-
-
-def _spacing(value) -> tuple[float, float]:
-    try:
-        dx, dy = value
-    except (TypeError, ValueError):
-        raise TypeError(f"spacing must be (dx, dy); found {value!r}") from None
-    spacing = []
-    for name, step in (("dx", dx), ("dy", dy)):
-        step = validate._real_number(step, f"spacing {name}")
-        if not 0.0 < step <= validate.MAX_COORDINATE or np.float32(step) == 0:
-            raise ValueError(f"spacing {name} must be in (0, {validate.MAX_COORDINATE:g}]; found {step}")
-        spacing.append(float(np.float32(step)))
-    return (spacing[0], spacing[1])
-
-
 def grid_faces(shape, diagonal: str = "main", wrap=(False, False)) -> np.ndarray:
     """(F, 3) int32 triangles of an H x W grid (see the module docstring);
     no Python loop over quads."""
@@ -157,34 +113,9 @@ def grid_faces(shape, diagonal: str = "main", wrap=(False, False)) -> np.ndarray
     return faces.reshape(-1, 3)
 
 
-def grid_points(points, name: str = "points") -> np.ndarray:
-    """Validate (H, W, 3) grid points: (H, W, 3) float32, C-contiguous."""
-    array = np.asarray(points)
-    if array.ndim != 3 or array.shape[2] != 3:
-        raise ValueError(f"{name} must have shape (H, W, 3); found shape {array.shape}")
-    if array.shape[0] < 1 or array.shape[1] < 1:
-        raise ValueError(f"{name} needs at least one row and one column; found shape {array.shape}")
-    return validate.vertices(array.reshape(-1, 3), name).reshape(array.shape)
-
-
-def grid_heights(heights, name: str = "heights") -> np.ndarray:
-    """Validate (H, W) heights: (H, W) float32, C-contiguous, finite after
-    rounding to float32 and at most MAX_COORDINATE in magnitude."""
-    array = validate.real_array(heights, name)
-    if array.ndim != 2 or array.shape[0] < 1 or array.shape[1] < 1:
-        raise ValueError(f"{name} must have shape (H, W) with H, W >= 1; found shape {array.shape}")
-    array = validate.as_float32(array)
-
-    def locate(bad: np.ndarray) -> str:
-        i, j = np.unravel_index(int(np.argmax(bad)), array.shape)
-        return f"{name}[{i}, {j}] is {array[i, j]} (found {int(bad.sum())} such values)"
-
-    return validate.finite_in_range(array, name, locate)
-
-
 def heightfield_points(heights: np.ndarray, spacing) -> np.ndarray:
     """(H, W, 3) points (j dx, i dy, h[i, j]) of a heightfield, in the dtype
-    of ``heights`` (float64 for the reference)."""
+    of ``heights`` (float64 for the numpy backend)."""
     height, width = heights.shape
     dx, dy = spacing
     points = np.empty((height, width, 3), heights.dtype)
@@ -209,6 +140,6 @@ def grid_to_mesh(points, *, diagonal: str = "main", wrap=(False, False)) -> tupl
     vertices : (H W, 3) float32, vertex (i, j) at row i W + j
     faces : (F, 3) int32 (``Grid.faces``)
     """
-    points = grid_points(points)
+    points = validate.grid_points(points)
     grid = Grid(points.shape[:2], diagonal=diagonal, wrap=wrap)
     return points.reshape(-1, 3), grid.faces()

@@ -1,5 +1,5 @@
 """Implicit surfaces: the OpenCL C source of a user's f(p) and its gradient,
-and the built-in surfaces (DESIGN 3.6).
+and the built-in surfaces (docs/algorithms.md).
 
 An expression is OpenCL C of type float in ``p`` (a float3) and the names
 of its parameters (floats or float3s), e.g. ``"dot(p, p) - 1.0f"`` or
@@ -10,6 +10,7 @@ of its parameters (floats or float3s), e.g. ``"dot(p, p) - 1.0f"`` or
 from __future__ import annotations
 
 import re
+from typing import NamedTuple
 
 import numpy as np
 
@@ -42,6 +43,19 @@ by the host; the ellipsoid is axis-aligned; the torus's ``major`` radius is
 from its center to its tube's center, ``minor`` the tube's radius."""
 
 _UNIT_PARAMETERS = {"axis", "normal"}
+
+
+class Surface(NamedTuple):
+    """A resolved implicit surface: what the backends evaluate."""
+
+    f: str
+    """OpenCL C expression of type float in ``p`` and the parameters."""
+    grad: str | None
+    """OpenCL C expression of type float3, or None (central differences)."""
+    params: dict[str, np.ndarray]
+    """name -> float64 array of shape () or (3,) (unit for axis/normal)."""
+    builtin: str | None
+    """The built-in's name (a key of BUILTINS), or None for a user's f."""
 
 
 class ImplicitExpressionError(ValueError):
@@ -77,6 +91,12 @@ def resolve(f: str, grad: str | None, params: dict | None) -> tuple[str, str | N
             array = array / length
         resolved[name] = array
     return f, grad, resolved
+
+
+def surface(f: str, grad: str | None, params: dict | None) -> Surface:
+    """``resolve`` as a Surface that remembers which built-in it is."""
+    builtin = f if isinstance(f, str) and f in BUILTINS else None
+    return Surface(*resolve(f, grad, params), builtin)
 
 
 def source(f: str, grad: str | None, params: dict[str, np.ndarray]) -> tuple[str, np.ndarray]:

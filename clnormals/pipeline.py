@@ -1,14 +1,13 @@
 """NormalsPipeline: normals of a deforming mesh, frame after frame, with the
-topology on the device and transfers overlapping the kernels (DESIGN 3.4).
+topology kept on the device and transfers overlapping the kernels
+(docs/algorithms.md, "How it works").
 
-Two slots, used in turn.  A frame's positions are copied into its slot's
-staging array (on a device that shares host memory, PoCL, the kernels read
-that array in place; elsewhere a non-blocking upload follows), its kernels
-are enqueued, and its result is downloaded into an array that belongs to
-the caller (on a shared-memory device the kernels write that array in place
-and a non-blocking map makes it visible).  Nothing waits except a frame
-that reuses a slot, which waits for the frame two before it, and
-``result()``, which waits for its own frame only.
+This module is the public front: it validates options and frames and hands
+each frame to its backend's frame engine.  The OpenCL engine
+(clnormals.backends.opencl.pipeline) double-buffers: frame k + 1 uploads
+while frame k computes.  The numpy backend computes each frame as it is
+submitted, with the float64 specification, so the same loop runs (slowly)
+without OpenCL.
 """
 
 from __future__ import annotations
@@ -18,19 +17,11 @@ import threading
 from collections.abc import Iterable, Iterator
 
 import numpy as np
-import pyopencl as cl
-import pyopencl.array as cl_array
 
 from . import validate
-from .grid import Grid, grid_heights
-from .opencl import buffers, default_queue
-from .opencl.corner_normals import enqueue_corner_normals
-from .opencl.device_topology import DeviceTopology
-from .opencl.grid_normals import enqueue_grid_normals
-from .opencl.vertex_normals import enqueue_vertex_normals
+from .backends import numpy as specification
+from .grid import Grid
 from .topology import Topology
-
-OUTPUTS = ("host", "device")
 
 
 class PendingNormals:
@@ -39,10 +30,11 @@ class PendingNormals:
     Attributes
     ----------
     event : pyopencl.Event, complete when the normals are written (for
-        device users: pass it in ``wait_for``)
+        device users: pass it in ``wait_for``); None with backend="numpy",
+        whose frames are computed when submitted
     """
 
-    def __init__(self, event: cl.Event, value, finish=None):
+    def __init__(self, event, value, finish=None):
         self.event = event
         self._value = value
         self._finish = finish  # makes a mapped host result visible, once
@@ -50,36 +42,51 @@ class PendingNormals:
 
     def done(self) -> bool:
         """True when the normals are written (does not wait)."""
-        return self.event.command_execution_status == cl.command_execution_status.COMPLETE
+        if self.event is None:
+            return True
+        from .backends.opencl.buffers import completed
+
+        return completed(self.event)
 
     def result(self):
         """Wait for this frame only and return its normals: a numpy array that
         belongs to the caller (``out="host"``) or a ``pyopencl.array.Array``
         (``out="device"``).  Calling it again returns the same object."""
         with self._lock:
-            self.event.wait()
+            if self.event is not None:
+                self.event.wait()
             if self._finish is not None:
                 self._finish()
                 self._finish = None
             return self._value
 
 
-class _Slot:
-    """Staging positions and their device buffer, used by every other frame."""
+class _Immediate:
+    """The numpy backend's frames: each computed by the specification when
+    submitted (float64, written into the float32 result)."""
 
-    def __init__(self, queue: cl.CommandQueue, frame_shape: tuple[int, ...], zero_copy: bool):
-        self.staging = np.empty(frame_shape, np.float32)
-        flags = cl.mem_flags.READ_ONLY
-        if zero_copy:
-            self.positions = cl.Buffer(queue.context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=self.staging)
+    def __init__(self, topology, frame_shape, shape, *, weighting, crease_angle, rule):
+        self.topology, self.frame_shape, self.shape = topology, frame_shape, shape
+        self.weighting, self.crease_angle, self.rule = weighting, crease_angle, rule
+        self.heights = isinstance(topology, Grid) and topology.spacing is not None
+
+    def submit(self, vertices, target, copy: bool):
+        frame = validate.host_frame(vertices, self.frame_shape, copy)
+        frame = validate.frame_values(validate.as_float32(frame), self.heights)
+        value = np.empty(self.shape, np.float32) if isinstance(target, str) else target
+        if isinstance(self.topology, Grid):
+            specification.grid_normals(frame, self.topology, self.weighting, out=value)
+        elif self.crease_angle is None:
+            specification.vertex_normals(frame, self.topology, self.weighting, out=value)
         else:
-            self.positions = cl.Buffer(queue.context, flags, self.staging.nbytes)
-        self.busy: list[cl.Event] = []  # the last frame's commands that read this slot
-        # that frame's host memory and buffers (the caller's positions with
-        # copy=False, the result array the kernels write in place): kept alive
-        # here until those commands finish, even if the caller drops its
-        # PendingNormals, so the device never touches freed memory
-        self.hold: tuple = ()
+            specification.corner_normals(frame, self.topology, self.crease_angle, self.weighting, self.rule, out=value)
+        return None, value, None
+
+    def wait(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
 
 
 class NormalsPipeline:
@@ -97,6 +104,9 @@ class NormalsPipeline:
     rule : "cone" or "fan", with crease_angle
     queue : pyopencl.CommandQueue, optional (default device otherwise); an
         in-order queue, which the pipeline uses for all its work
+    backend : "opencl" (default) or "numpy" (the float64 specification,
+        each frame computed when submitted; ``out="device"`` and device
+        frames need OpenCL)
 
     Use ``submit`` / ``compute`` for single frames, ``map`` for a stream;
     ``close()`` (or a ``with`` block) waits for the work in flight and
@@ -110,7 +120,8 @@ class NormalsPipeline:
         weighting: str = "area",
         crease_angle: float | None = None,
         rule: str = "cone",
-        queue: cl.CommandQueue | None = None,
+        queue=None,
+        backend: str = "opencl",
     ):
         if not isinstance(topology, (Topology, Grid)):
             raise TypeError(f"topology must be a clnormals.Topology or Grid; found {type(topology).__name__}")
@@ -121,28 +132,24 @@ class NormalsPipeline:
         self.weighting = validate.weighting(weighting)
         self.rule = validate.rule(rule)
         self.crease_angle = None if crease_angle is None else validate.crease_angle(crease_angle)
-        self.queue = queue if queue is not None else default_queue()
-        if self.queue.properties & cl.command_queue_properties.OUT_OF_ORDER_EXEC_MODE_ENABLE:
-            raise ValueError("queue must be in-order: the pipeline orders its frames by the queue")
-        n_vertices = topology.n_vertices
+        self.backend = validate.backend(backend)
         if is_grid:
             self.frame_shape, self.shape = topology.frame_shape, (*topology.shape, 3)
-            self._device = None
         else:
-            self.frame_shape = (n_vertices, 3)
-            self.shape = (n_vertices, 3) if self.crease_angle is None else (topology.n_faces, 3, 3)
-            # constants shared with every other user of this topology; scratch of our own,
-            # so frames in flight never wait on (or clobber) another caller's call
-            shared = DeviceTopology.of(topology, self.queue.context)
-            self._device = DeviceTopology(topology, self.queue.context)
-            self._device._constants = shared._constants
-        self._zero_copy = buffers.shares_host_memory(self.queue.device)
-        staging_shape = self.frame_shape if n_vertices else (1, 3)
-        self._slots = [_Slot(self.queue, staging_shape, self._zero_copy) for _ in range(2)]
-        self._next = 0
+            self.frame_shape = (topology.n_vertices, 3)
+            self.shape = (topology.n_vertices, 3) if self.crease_angle is None else (topology.n_faces, 3, 3)
+        options = {"weighting": self.weighting, "crease_angle": self.crease_angle, "rule": self.rule}
+        if self.backend == "numpy":
+            self._frames = _Immediate(topology, self.frame_shape, self.shape, **options)
+            self.queue = None
+        else:
+            from .backends.opencl.pipeline import Frames
+
+            self._frames = Frames(topology, self.frame_shape, self.shape, queue=queue, **options)
+            self.queue = self._frames.queue
         self._closed = False
         # build the programs and upload the topology now, not in the first frame
-        if n_vertices:
+        if topology.n_vertices and self.backend == "opencl":
             self.compute(np.zeros(self.frame_shape, np.float32))
 
     # -- frames ------------------------------------------------------------------------
@@ -173,34 +180,7 @@ class NormalsPipeline:
         if self._closed:
             raise RuntimeError("this NormalsPipeline is closed")
         target = self._output(out)
-        device_input = isinstance(vertices, cl_array.Array)
-        frame = self._check_device_frame(vertices) if device_input else self._check_host_frame(vertices, copy)
-        slot = self._slots[self._next]
-        if slot.busy:
-            cl.wait_for_events(slot.busy)  # the frame two back has finished with this slot
-        queue = self.queue
-        positions, reads, keep = slot.positions, [], None
-        if device_input:
-            reads = [cl.enqueue_copy(queue, slot.positions, frame.data, wait_for=frame.events)]
-        elif copy:
-            np.copyto(slot.staging, frame, casting="same_kind")
-            self._validate(slot.staging)  # finite and in range, after rounding to float32
-            if not self._zero_copy:
-                reads = [cl.enqueue_copy(queue, slot.positions, slot.staging, is_blocking=False)]
-        else:
-            self._validate(frame)
-            keep = frame  # held by the slot until this frame's commands finish
-            if self._zero_copy:  # a buffer over the caller's array: ~30 us, no pass over the data
-                flags = cl.mem_flags.READ_ONLY | cl.mem_flags.USE_HOST_PTR
-                positions = cl.Buffer(queue.context, flags, hostbuf=frame)
-            else:
-                reads = [cl.enqueue_copy(queue, slot.positions, frame, is_blocking=False)]
-        normals, value, finish = self._result_buffer(target)
-        events = self._enqueue(positions, normals, reads or None)
-        event, finish = finish(events)
-        slot.busy, slot.hold = [event], (keep, positions, normals, value)
-        self._next = 1 - self._next
-        return PendingNormals(event, value, finish)
+        return PendingNormals(*self._frames.submit(vertices, target, copy))
 
     def compute(self, vertices, *, out: str | np.ndarray = "host", copy: bool = True):
         """``submit(vertices, out=out, copy=copy).result()``."""
@@ -228,7 +208,8 @@ class NormalsPipeline:
                 yield pending.popleft().result()
         finally:
             for waiting in pending:
-                waiting.event.wait()
+                if waiting.event is not None:
+                    waiting.event.wait()
 
     # -- lifetime ---------------------------------------------------------------------------
 
@@ -237,21 +218,16 @@ class NormalsPipeline:
         results stay available; further submits raise."""
         if self._closed:
             return
-        for slot in self._slots:
-            if slot.busy:
-                cl.wait_for_events(slot.busy)
-        self.queue.finish()
-        self._slots = []
-        self._device = None
+        self._frames.close()
         self._closed = True
 
     def __del__(self) -> None:
         # a pipeline dropped without close(): its frames in flight still use
         # the slots' memory, so wait for them before that memory goes
         try:
-            for slot in getattr(self, "_slots", ()):
-                if slot.busy:
-                    cl.wait_for_events(slot.busy)
+            frames = getattr(self, "_frames", None)
+            if frames is not None and not self._closed:
+                frames.wait()
         except Exception:  # interpreter shutdown: the OpenCL runtime may be gone
             pass
 
@@ -264,104 +240,28 @@ class NormalsPipeline:
     def __repr__(self) -> str:
         kind = "vertex" if self.crease_angle is None else f"corner, {self.crease_angle} deg, {self.rule}"
         state = ", closed" if self._closed else ""
-        return f"NormalsPipeline({self.topology!r}, {kind}, {self.weighting}{state})"
-
-    # -- checks and buffers -----------------------------------------------------------------
-
-    def _enqueue(self, positions: cl.Buffer, normals: cl.Buffer, wait_for) -> list[cl.Event]:
-        queue, options = self.queue, {"weighting": self.weighting, "wait_for": wait_for}
-        if isinstance(self.topology, Grid):
-            return enqueue_grid_normals(queue, self.topology, positions, normals, **options)
-        if self.crease_angle is None:
-            return enqueue_vertex_normals(queue, self._device, positions, normals, method="fused", **options)
-        return enqueue_corner_normals(
-            queue, self._device, positions, normals, crease_angle=self.crease_angle, rule=self.rule, **options
-        )
-
-    def _validate(self, frame: np.ndarray) -> None:
-        """Finite and in range after rounding to float32 (frame: float32)."""
-        if isinstance(self.topology, Grid) and self.topology.spacing is not None:
-            grid_heights(frame, "heights")
-        else:
-            validate.vertices(frame.reshape(-1, 3), "vertices")
-
-    def _check_host_frame(self, vertices, copy: bool) -> np.ndarray:
-        if not isinstance(vertices, np.ndarray):
-            raise TypeError(
-                f"vertices must be a numpy.ndarray or pyopencl.array.Array; found {type(vertices).__name__}"
-            )
-        if vertices.dtype not in (np.float32, np.float64):
-            raise TypeError(f"vertices must have dtype float32 or float64; found {vertices.dtype}")
-        if vertices.shape != self.frame_shape:
-            raise ValueError(f"vertices must have shape {self.frame_shape}; found {vertices.shape}")
-        if not copy and (vertices.dtype != np.float32 or not vertices.flags.c_contiguous):
-            raise ValueError(
-                "copy=False needs a float32 C-contiguous frame (a copy would be needed); "
-                f"found {vertices.dtype}, C-contiguous={vertices.flags.c_contiguous}"
-            )
-        return vertices
-
-    def _check_device_frame(self, vertices: cl_array.Array) -> cl_array.Array:
-        if vertices.dtype != np.float32:
-            raise TypeError(f"a device frame must have dtype float32; found {vertices.dtype}")
-        if vertices.shape != self.frame_shape:
-            raise ValueError(f"vertices must have shape {self.frame_shape}; found {vertices.shape}")
-        if not vertices.flags.c_contiguous or vertices.offset != 0:
-            raise ValueError("a device frame must be C-contiguous, with offset 0")
-        if vertices.context != self.queue.context:
-            raise ValueError("a device frame must live in the pipeline's context")
-        return vertices
+        backend = "" if self.backend == "opencl" else f", backend={self.backend!r}"
+        return f"NormalsPipeline({self.topology!r}, {kind}, {self.weighting}{backend}{state})"
 
     def _output(self, out):
         if isinstance(out, np.ndarray):
             return validate.output(out, self.shape)
-        if out not in OUTPUTS:
-            raise ValueError(f"out must be one of {OUTPUTS} or a numpy array; found {out!r}")
+        if not isinstance(out, str) or out not in validate.OUTPUTS:
+            raise ValueError(f"out must be one of {validate.OUTPUTS} or a numpy array; found {out!r}")
+        if out == "device" and self.backend == "numpy":
+            raise ValueError('out="device" needs backend="opencl"')
         return out
 
-    def _result_buffer(self, target):
-        """(device buffer the kernels write, the value result() returns,
-        finish(events) -> (event, finish_or_None))."""
-        queue = self.queue
-        if isinstance(target, str) and target == "device":
-            array = cl_array.empty(queue, self.shape, np.float32)
-            return array.data, array, lambda events: (events[-1], None)
-        host = np.empty(self.shape, np.float32) if isinstance(target, str) else target
-        if self._zero_copy:
-            # the kernels write the caller's array itself; a non-blocking map
-            # after them makes it visible, and result() unmaps it
-            buffer = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR, hostbuf=host)
 
-            def finish(events):
-                mapped, event = cl.enqueue_map_buffer(
-                    queue, buffer, cl.map_flags.READ, 0, host.shape, host.dtype, wait_for=events, is_blocking=False
-                )
-
-                def publish():
-                    if mapped.__array_interface__["data"][0] != host.__array_interface__["data"][0]:
-                        host[...] = mapped  # a driver that maps through a copy
-                    mapped.base.release(queue)
-
-                return event, publish
-
-            return buffer, host, finish
-        buffer = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, host.nbytes)
-
-        def download(events):
-            return cl.enqueue_copy(queue, host, buffer, wait_for=events, is_blocking=False), None
-
-        return buffer, host, download
-
-
-def _batch(frames, topology, queue, **options) -> np.ndarray:
+def _batch(frames, topology, queue, backend, out, **options) -> np.ndarray:
     frames = np.asarray(frames)
-    with NormalsPipeline(topology, queue=queue, **options) as pipe:
+    with NormalsPipeline(topology, queue=queue, backend=backend, **options) as pipe:
         if frames.shape[1:] != pipe.frame_shape or frames.ndim < 2:
             raise ValueError(
                 f"frames must have shape (T, V, 3) (for a Grid (T, H, W, 3), or (T, H, W) heights): "
                 f"here (T, {', '.join(map(str, pipe.frame_shape))}); found {frames.shape}"
             )
-        result = np.empty((frames.shape[0], *pipe.shape), np.float32)
+        result = validate.output_or_new(out, (frames.shape[0], *pipe.shape))
         pending = collections.deque()
         # the frames stay untouched for the whole call: no staging copy is needed
         in_place = frames.dtype == np.float32 and frames.flags.c_contiguous
@@ -374,7 +274,9 @@ def _batch(frames, topology, queue, **options) -> np.ndarray:
     return result
 
 
-def vertex_normals_batch(frames, topology: Topology | Grid, *, weighting: str = "area", queue=None) -> np.ndarray:
+def vertex_normals_batch(
+    frames, topology: Topology | Grid, *, weighting: str = "area", queue=None, backend: str = "opencl", out=None
+) -> np.ndarray:
     """Smooth vertex normals of many frames of one topology (animation
     caches, datasets).
 
@@ -383,7 +285,9 @@ def vertex_normals_batch(frames, topology: Topology | Grid, *, weighting: str = 
     frames : (T, V, 3) float32 or float64 array; for a Grid (T, H, W, 3)
         points, or (T, H, W) heights for a Grid with a spacing
     topology : Topology of V vertices, or a Grid
-    weighting, queue : as for NormalsPipeline
+    weighting, queue, backend : as for NormalsPipeline
+    out : (T, V, 3) ((T, H, W, 3) for a Grid) float32 C-contiguous array to
+        write into, optional
 
     Returns
     -------
@@ -392,11 +296,19 @@ def vertex_normals_batch(frames, topology: Topology | Grid, *, weighting: str = 
     faces) or of the grid kernels, double-buffered and written straight into
     the result.
     """
-    return _batch(frames, topology, queue, weighting=weighting)
+    return _batch(frames, topology, queue, backend, out, weighting=weighting)
 
 
 def corner_normals_batch(
-    frames, topology: Topology, *, crease_angle: float = 30.0, weighting: str = "area", rule: str = "cone", queue=None
+    frames,
+    topology: Topology,
+    *,
+    crease_angle: float = 30.0,
+    weighting: str = "area",
+    rule: str = "cone",
+    queue=None,
+    backend: str = "opencl",
+    out=None,
 ) -> np.ndarray:
     """Crease-aware corner normals of many frames of one topology.
 
@@ -404,7 +316,8 @@ def corner_normals_batch(
     ----------
     frames : (T, V, 3) float32 or float64 array
     topology : Topology of V vertices and F faces
-    crease_angle, weighting, rule, queue : as for corner_normals
+    crease_angle, weighting, rule, queue, backend : as for corner_normals
+    out : (T, F, 3, 3) float32 C-contiguous array to write into, optional
 
     Returns
     -------
@@ -412,5 +325,12 @@ def corner_normals_batch(
     4 launches), double-buffered, written straight into the result.
     """
     return _batch(
-        frames, topology, queue, crease_angle=validate.crease_angle(crease_angle), weighting=weighting, rule=rule
+        frames,
+        topology,
+        queue,
+        backend,
+        out,
+        crease_angle=validate.crease_angle(crease_angle),
+        weighting=weighting,
+        rule=rule,
     )

@@ -1,4 +1,4 @@
-"""Corner normals to an export-ready indexed mesh (DESIGN section 3.3)."""
+"""Corner normals to an export-ready indexed mesh (docs/algorithms.md)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import numpy as np
 from . import validate
 
 
-def split_vertices(vertices, faces, corner_normals) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def split_vertices(vertices, faces=None, corner_normals=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """One vertex per distinct (vertex, normal) pair: the fewest vertices
     that carry the corner normals exactly (for glTF, OBJ or PLY export).
 
@@ -16,9 +16,10 @@ def split_vertices(vertices, faces, corner_normals) -> tuple[np.ndarray, np.ndar
 
     Parameters
     ----------
-    vertices : (V, 3) float array_like
+    vertices : (V, 3) float array_like, or a trimesh.Trimesh (then omit faces)
     faces : (F, 3) int array_like
     corner_normals : (F, 3, 3) float array_like, e.g. from ``corner_normals``
+        (required)
 
     Returns
     -------
@@ -30,6 +31,9 @@ def split_vertices(vertices, faces, corner_normals) -> tuple[np.ndarray, np.ndar
     source : (U,) int32, the original vertex of each new vertex; new vertices
         are sorted by source, then by normal
     """
+    vertices, faces = validate.split_mesh(vertices, faces, "faces")
+    if corner_normals is None:
+        raise TypeError("corner_normals is required")
     raw = np.asarray(vertices)
     positions = validate.vertices(raw)
     faces = validate.faces(faces, positions.shape[0])

@@ -1,5 +1,5 @@
 """Topology: a triangle mesh's connectivity, built once and reused for every
-frame (DESIGN section 3.4).
+frame (docs/algorithms.md, "How it works").
 
 Holds the caller's faces, an internal vertex order chosen for memory locality
 (reverse Cuthill-McKee), and the vertex -> corner adjacency in two forms:
@@ -27,8 +27,6 @@ SLOTS = 6
 """Fixed adjacency slots per vertex in the fused layout (6 = the valence of
 a regular triangulation; the rest of a vertex's corners overflow to a CSR)."""
 
-REORDERINGS = ("rcm", None)
-
 
 def _frozen(array: np.ndarray) -> np.ndarray:
     array.flags.writeable = False
@@ -40,7 +38,8 @@ class Topology:
 
     Parameters
     ----------
-    faces : (F, 3) int array_like, counter-clockwise, indices in [0, n_vertices)
+    faces : (F, 3) int array_like, counter-clockwise, indices in [0, n_vertices);
+        or a ``trimesh.Trimesh`` (then n_vertices defaults to its vertex count)
     n_vertices : int, V
     reorder : None or "rcm"
         None (default) processes vertices in the caller's order.  "rcm"
@@ -59,14 +58,13 @@ class Topology:
     rank : (V,) int32, internal index of caller vertex v (inverse of order)
     """
 
-    def __init__(self, faces, n_vertices: int, *, reorder: str | None = None):
-        if reorder not in REORDERINGS:
-            raise ValueError(f"reorder must be one of {REORDERINGS}; found {reorder!r}")
+    def __init__(self, faces, n_vertices: int | None = None, *, reorder: str | None = None):
+        if n_vertices is None:
+            faces, n_vertices = validate.mesh_faces(faces)
+        self.reorder = validate.reorder(reorder)
         n_vertices = int(n_vertices)
         self.faces = _frozen(validate.faces(faces, n_vertices))
         self.n_vertices = n_vertices
-        self.reorder = reorder
-        self._device = {}  # pyopencl.Context -> uploaded buffers, see opencl.device_topology
 
     @classmethod
     def from_mesh(cls, mesh, **kwargs) -> Topology:
@@ -346,7 +344,7 @@ def _slots_connected() -> np.ndarray:
     return _CONNECTED
 
 
-def reorder_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def reorder_mesh(vertices, faces=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Renumber a mesh once in reverse Cuthill-McKee order, for locality.
 
     Kernels gather each vertex's neighbours; when neighbours sit close in
@@ -356,7 +354,7 @@ def reorder_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
     Parameters
     ----------
-    vertices : (V, 3) float array_like
+    vertices : (V, 3) float array_like, or a trimesh.Trimesh (then omit faces)
     faces : (F, 3) int array_like
 
     Returns
@@ -366,6 +364,7 @@ def reorder_mesh(vertices, faces) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         and sorted by their smallest vertex
     order : (V,) int32, ``new_vertices[i] = vertices[order[i]]``
     """
+    vertices, faces = validate.split_mesh(vertices, faces, "faces")
     vertices = np.asarray(vertices)
     topology = Topology(faces, len(vertices), reorder="rcm")
     return vertices[topology.order], np.array(topology.internal_faces), np.array(topology.order)

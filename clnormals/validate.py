@@ -1,9 +1,10 @@
-"""The only place where user arrays are checked and coerced (DESIGN section 2).
+"""The one place where user arguments are checked and coerced.
 
 Every public function validates its arguments here once; the backends then
 trust what they are given.  Failures raise ``TypeError`` for a wrong kind of
 object or dtype and ``ValueError`` for a wrong shape or value, with a message
-that names the argument, what was expected and what was found.
+that names the argument, what was expected and what was found.  The option
+lists below are the only copies: the command's ``choices=`` use them too.
 """
 
 from __future__ import annotations
@@ -11,10 +12,25 @@ from __future__ import annotations
 import numpy as np
 
 WEIGHTINGS = ("uniform", "area", "angle", "max")
-"""Vertex-normal weightings, DESIGN section 3.1; ``area`` is the default."""
+"""Vertex-normal weightings (docs/algorithms.md); ``area`` is the default."""
 
 RULES = ("cone", "fan")
-"""Crease rules for corner normals, DESIGN section 3.3; ``cone`` is the default."""
+"""Crease rules for corner normals (docs/algorithms.md); ``cone`` is the default."""
+
+BACKENDS = ("opencl", "numpy")
+"""``opencl``: the kernels in kernels/; ``numpy``: the float64 specification."""
+
+METHODS = ("auto", "fused", "gather")
+"""How the OpenCL backend computes vertex normals (see ``vertex_normals``)."""
+
+DIAGONALS = ("main", "anti")
+"""Grid quad splits: ``main`` along (i, j)-(i+1, j+1), ``anti`` along (i, j+1)-(i+1, j)."""
+
+REORDERINGS = (None, "rcm")
+"""Internal vertex orders of a Topology: the caller's, or reverse Cuthill-McKee."""
+
+OUTPUTS = ("host", "device")
+"""Where NormalsPipeline results go, besides an array of the caller's."""
 
 MAX_VERTICES = 2**31 - 1
 """Vertex indices are int32 on the device."""
@@ -25,25 +41,48 @@ coordinate differences in float32 (max 3.4e38): with edges up to 2**30.8,
 |c|**2 stays below 2**124."""
 
 
-def weighting(value: str) -> str:
-    """Return ``value`` if it names a weighting, else raise ``ValueError``."""
+def choice(value, name: str, options: tuple) -> str | None:
+    """Return ``value`` if it is one of ``options``; else TypeError for a
+    value that is not a str (nor an allowed None), ValueError for another str."""
+    if value in options and (value is None or isinstance(value, str)):
+        return value
     if not isinstance(value, str):
-        raise TypeError(f"weighting must be a str, one of {WEIGHTINGS}; found {type(value).__name__}")
-    if value not in WEIGHTINGS:
-        raise ValueError(f"weighting must be one of {WEIGHTINGS}; found {value!r}")
-    return value
+        raise TypeError(f"{name} must be a str, one of {options}; found {type(value).__name__}")
+    raise ValueError(f"{name} must be one of {options}; found {value!r}")
+
+
+def weighting(value: str) -> str:
+    """One of WEIGHTINGS."""
+    return choice(value, "weighting", WEIGHTINGS)
 
 
 def rule(value: str) -> str:
-    """Return ``value`` if it names a crease rule, else raise ``ValueError``."""
-    if not isinstance(value, str):
-        raise TypeError(f"rule must be a str, one of {RULES}; found {type(value).__name__}")
-    if value not in RULES:
-        raise ValueError(f"rule must be one of {RULES}; found {value!r}")
-    return value
+    """One of RULES."""
+    return choice(value, "rule", RULES)
 
 
-def _real_number(value, name: str) -> float:
+def backend(value: str) -> str:
+    """One of BACKENDS."""
+    return choice(value, "backend", BACKENDS)
+
+
+def method(value: str) -> str:
+    """One of METHODS."""
+    return choice(value, "method", METHODS)
+
+
+def diagonal(value: str) -> str:
+    """One of DIAGONALS."""
+    return choice(value, "diagonal", DIAGONALS)
+
+
+def reorder(value: str | None) -> str | None:
+    """One of REORDERINGS."""
+    return choice(value, "reorder", REORDERINGS)
+
+
+def real_number(value, name: str) -> float:
+    """A finite real number (not a bool), as a float."""
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise TypeError(f"{name} must be a real number; found {type(value).__name__}")
     value = float(value)
@@ -54,7 +93,7 @@ def _real_number(value, name: str) -> float:
 
 def crease_angle(value) -> float:
     """A crease angle in degrees, in [0, 180]."""
-    value = _real_number(value, "crease_angle")
+    value = real_number(value, "crease_angle")
     if not 0.0 <= value <= 180.0:
         raise ValueError(f"crease_angle must be in [0, 180] degrees; found {value}")
     return value
@@ -62,7 +101,7 @@ def crease_angle(value) -> float:
 
 def tolerance(value) -> float:
     """A welding tolerance (fraction of the bounding-box diagonal), >= 0."""
-    value = _real_number(value, "tolerance")
+    value = real_number(value, "tolerance")
     if value < 0.0:
         raise ValueError(f"tolerance must be >= 0 (a fraction of the bounding-box diagonal); found {value}")
     return value
@@ -138,6 +177,17 @@ def vertices(value, name: str = "vertices") -> np.ndarray:
     return finite_in_range(array, name, locate)
 
 
+def triangles(value) -> tuple[tuple[int, ...], np.ndarray]:
+    """A triangle soup: its shape, (T, 3, 3) or (3T, 3), and its corners as
+    (3T, 3) float32 checked as ``vertices``."""
+    array = real_array(value, "triangles")
+    if not (array.ndim == 3 and array.shape[1:] == (3, 3)) and not (
+        array.ndim == 2 and array.shape[1] == 3 and array.shape[0] % 3 == 0
+    ):
+        raise ValueError(f"triangles must have shape (T, 3, 3) or (3T, 3); found shape {array.shape}")
+    return array.shape, vertices(array.reshape(-1, 3), "triangles")
+
+
 def faces(value, n_vertices: int, name: str = "faces") -> np.ndarray:
     """Coerce triangle indices.
 
@@ -173,30 +223,221 @@ def faces(value, n_vertices: int, name: str = "faces") -> np.ndarray:
     return np.ascontiguousarray(array, dtype=np.int32)
 
 
-def split_mesh(mesh_or_vertices, faces_or_topology):
+def split_mesh(mesh_or_vertices, faces_or_topology, name: str = "faces_or_topology"):
     """Accept ``(vertices, faces_or_topology)`` or ``(trimesh.Trimesh, None)``.
 
     Returns the raw vertices and the faces or topology, still unvalidated.
     """
-    if hasattr(mesh_or_vertices, "vertices") and hasattr(mesh_or_vertices, "faces"):
+    if is_mesh(mesh_or_vertices):
         if faces_or_topology is not None:
             raise TypeError("pass either a trimesh.Trimesh alone, or vertices and faces; found a mesh and faces")
         return mesh_or_vertices.vertices, mesh_or_vertices.faces
     if faces_or_topology is None:
-        raise TypeError("faces_or_topology is required unless a trimesh.Trimesh is given")
+        raise TypeError(f"{name} is required unless a trimesh.Trimesh is given")
     return mesh_or_vertices, faces_or_topology
 
 
-def output(value, shape: tuple[int, ...], name: str = "out") -> np.ndarray | None:
-    """None, or a writable C-contiguous float32 array of exactly ``shape``."""
+def is_mesh(value) -> bool:
+    """Whether ``value`` looks like a ``trimesh.Trimesh`` (has vertices and faces)."""
+    return hasattr(value, "vertices") and hasattr(value, "faces")
+
+
+def mesh_faces(value) -> tuple:
+    """(faces, n_vertices) of a ``trimesh.Trimesh``; TypeError for anything else."""
+    if not is_mesh(value):
+        raise TypeError("n_vertices is required unless a trimesh.Trimesh is given")
+    return value.faces, len(value.vertices)
+
+
+def output(value, shape: tuple[int, ...], name: str = "out", dtype=np.float32) -> np.ndarray | None:
+    """None, or a writable C-contiguous array of ``dtype`` (float32) and exactly ``shape``."""
     if value is None:
         return None
     if not isinstance(value, np.ndarray):
         raise TypeError(f"{name} must be a numpy.ndarray; found {type(value).__name__}")
-    if value.dtype != np.float32:
-        raise TypeError(f"{name} must have dtype float32; found {value.dtype}")
+    if value.dtype != dtype:
+        raise TypeError(f"{name} must have dtype {np.dtype(dtype).name}; found {value.dtype}")
     if value.shape != shape:
         raise ValueError(f"{name} must have shape {shape}; found {value.shape}")
     if not value.flags.c_contiguous or not value.flags.writeable:
         raise ValueError(f"{name} must be C-contiguous and writeable")
     return value
+
+
+def output_or_new(value, shape: tuple[int, ...], name: str = "out", dtype=np.float32) -> np.ndarray:
+    """``output(value, ...)``, or a new uninitialised array of that shape and
+    dtype when value is None (every element is then written by a backend)."""
+    checked = output(value, shape, name, dtype)
+    return np.empty(shape, dtype) if checked is None else checked
+
+
+def matches(topology, n_vertices: int, name: str = "vertices"):
+    """``topology`` (a Topology or Grid) if it was built for ``n_vertices``
+    vertices, else ValueError."""
+    if topology.n_vertices != n_vertices:
+        raise ValueError(f"{name} has {n_vertices} rows but the topology was built for {topology.n_vertices} vertices")
+    return topology
+
+
+# -- grids ---------------------------------------------------------------------------
+
+
+def grid_shape(value) -> tuple[int, int]:
+    """(H, W), two integers >= 1 with H * W <= MAX_VERTICES."""
+    try:
+        height, width = (int(n) for n in value)
+    except (TypeError, ValueError):
+        raise TypeError(f"shape must be (H, W), two integers; found {value!r}") from None
+    if height < 1 or width < 1:
+        raise ValueError(f"a grid needs at least one row and one column; found shape {(height, width)}")
+    if height * width > MAX_VERTICES:
+        raise ValueError(f"at most {MAX_VERTICES} grid vertices are supported; found {height * width}")
+    return height, width
+
+
+def wrap(value, shape: tuple[int, int]) -> tuple[bool, bool]:
+    """(wrap rows, wrap columns) as bools; a wrapped axis needs >= 3 vertices."""
+    try:
+        rows, columns = value
+    except (TypeError, ValueError):
+        raise TypeError(f"wrap must be (bool, bool); found {value!r}") from None
+    result = (bool(rows), bool(columns))
+    for axis, (wrapped, size) in enumerate(zip(result, shape, strict=True)):
+        if wrapped and size < 3:
+            name = ("rows", "columns")[axis]
+            raise ValueError(f"wrapping the {name} needs at least 3 of them; found {size}")
+    return result
+
+
+def spacing(value) -> tuple[float, float]:
+    """(dx, dy), each in (0, MAX_COORDINATE] and non-zero in float32, as the
+    float32-rounded values."""
+    try:
+        dx, dy = value
+    except (TypeError, ValueError):
+        raise TypeError(f"spacing must be (dx, dy); found {value!r}") from None
+    steps = []
+    for name, step in (("dx", dx), ("dy", dy)):
+        step = real_number(step, f"spacing {name}")
+        if not 0.0 < step <= MAX_COORDINATE or np.float32(step) == 0:
+            raise ValueError(f"spacing {name} must be in (0, {MAX_COORDINATE:g}]; found {step}")
+        steps.append(float(np.float32(step)))
+    return (steps[0], steps[1])
+
+
+def grid_points(value, name: str = "points") -> np.ndarray:
+    """(H, W, 3) grid points as (H, W, 3) float32, C-contiguous, checked as ``vertices``."""
+    array = np.asarray(value)
+    if array.ndim != 3 or array.shape[2] != 3:
+        raise ValueError(f"{name} must have shape (H, W, 3); found shape {array.shape}")
+    if array.shape[0] < 1 or array.shape[1] < 1:
+        raise ValueError(f"{name} needs at least one row and one column; found shape {array.shape}")
+    return vertices(array.reshape(-1, 3), name).reshape(array.shape)
+
+
+def grid_heights(value, name: str = "heights") -> np.ndarray:
+    """(H, W) heights as (H, W) float32, C-contiguous, finite after rounding
+    to float32 and at most MAX_COORDINATE in magnitude."""
+    array = real_array(value, name)
+    if array.ndim != 2 or array.shape[0] < 1 or array.shape[1] < 1:
+        raise ValueError(f"{name} must have shape (H, W) with H, W >= 1; found shape {array.shape}")
+    array = as_float32(array)
+
+    def locate(bad: np.ndarray) -> str:
+        i, j = np.unravel_index(int(np.argmax(bad)), array.shape)
+        return f"{name}[{i}, {j}] is {array[i, j]} (found {int(bad.sum())} such values)"
+
+    return finite_in_range(array, name, locate)
+
+
+def grid_frame(value, grid, name: str | None = None) -> np.ndarray:
+    """A frame of ``grid``: its (H, W, 3) points, or (H, W) heights when the
+    grid has a spacing; of exactly ``grid.frame_shape``."""
+    if grid.spacing is None:
+        array = grid_points(value, name or "points")
+    else:
+        array = grid_heights(value, name or "heights")
+    if array.shape != grid.frame_shape:
+        raise ValueError(f"{name or 'frame'} must have shape {grid.frame_shape}; found {array.shape}")
+    return array
+
+
+# -- approximations ------------------------------------------------------------------
+
+
+def center(value, points: np.ndarray) -> np.ndarray:
+    """(3,) float64: ``value`` (3 finite numbers), or the centroid of the
+    (V, 3) ``points`` when it is None (the origin for no points)."""
+    if value is None:
+        return points.astype(np.float64).mean(axis=0) if len(points) else np.zeros(3)
+    array = np.asarray(value, np.float64)
+    if array.shape != (3,) or not np.isfinite(array).all():
+        raise ValueError(f"center must be 3 finite numbers; found {value!r}")
+    return array
+
+
+def signs(value, n_vertices: int) -> np.ndarray | None:
+    """None, or (V,) int8 of +1 / -1."""
+    if value is None:
+        return None
+    array = np.asarray(value)
+    if array.shape != (n_vertices,):
+        raise ValueError(f"signs must have shape ({n_vertices},); found {array.shape}")
+    if not np.isin(array, (-1, 1)).all():
+        raise ValueError("signs must be +1 or -1 (see concavity_signs)")
+    return array.astype(np.int8)
+
+
+def matrices(value) -> tuple[np.ndarray, bool]:
+    """(K, 3, 3) float64 3x3 parts of a (3, 3), (4, 4), (K, 3, 3) or (K, 4, 4)
+    finite matrix argument, and whether a batch was given."""
+    array = np.asarray(value, np.float64)
+    if array.ndim not in (2, 3) or array.shape[-2:] not in ((3, 3), (4, 4)):
+        raise ValueError(f"matrix must have shape (3, 3), (4, 4), (K, 3, 3) or (K, 4, 4); found {array.shape}")
+    if not np.isfinite(array).all():
+        raise ValueError("matrix must be finite")
+    return array.reshape(-1, *array.shape[-2:])[:, :3, :3], array.ndim == 3
+
+
+def positive_step(value, name: str = "step") -> float:
+    """A real number > 0 that stays non-zero in float32."""
+    value = real_number(value, name)
+    if not value > 0 or np.float32(value) == 0:
+        raise ValueError(f"{name} must be > 0; found {value}")
+    return value
+
+
+def positive_integer(value, name: str) -> int:
+    """An int (not a bool) >= 1."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise ValueError(f"{name} must be a positive integer; found {value!r}")
+    return int(value)
+
+
+# -- frames of a deforming mesh ------------------------------------------------------
+
+
+def host_frame(value, frame_shape: tuple[int, ...], copy: bool) -> np.ndarray:
+    """A numpy frame for NormalsPipeline: float32 or float64 of exactly
+    ``frame_shape``; with ``copy=False`` float32 and C-contiguous (numpy 2's
+    meaning of copy=False: no copy may be needed).  Values are checked later,
+    after rounding to float32 (``vertices``, ``grid_heights``)."""
+    if not isinstance(value, np.ndarray):
+        raise TypeError(f"vertices must be a numpy.ndarray or pyopencl.array.Array; found {type(value).__name__}")
+    if value.dtype not in (np.float32, np.float64):
+        raise TypeError(f"vertices must have dtype float32 or float64; found {value.dtype}")
+    if value.shape != frame_shape:
+        raise ValueError(f"vertices must have shape {frame_shape}; found {value.shape}")
+    if not copy and (value.dtype != np.float32 or not value.flags.c_contiguous):
+        raise ValueError(
+            "copy=False needs a float32 C-contiguous frame (a copy would be needed); "
+            f"found {value.dtype}, C-contiguous={value.flags.c_contiguous}"
+        )
+    return value
+
+
+def frame_values(frame: np.ndarray, heights: bool) -> np.ndarray:
+    """Finite and in range after rounding to float32 (``frame``: float32)."""
+    if heights:
+        return grid_heights(frame, "heights")
+    return vertices(frame.reshape(-1, 3), "vertices").reshape(frame.shape)

@@ -1,4 +1,4 @@
-"""Welding: which points of a triangle soup are the same vertex (DESIGN 3.2).
+"""Welding: which points of a triangle soup are the same vertex (docs/algorithms.md).
 
 Vectorized numpy/scipy, no Python loop over points.  Both modes are
 deterministic and independent of the order of the input points: the unique

@@ -1,7 +1,6 @@
-/* approximate -- per-vertex normals without adjacency (DESIGN 3.6): the
+/* approximate -- per-vertex normals without adjacency (docs/algorithms.md): the
  * sphere approximation and the transform of normals by a matrix.
- * Defines: none (clnormals.h needs CLN_WEIGHTING, unused here: the host
- * passes 0).
+ * Defines: none.
  */
 
 /* sphere_normals -- n = sign * normalize(p - center).

@@ -1,8 +1,11 @@
 /* clnormals.h -- helpers shared by every clnormals kernel (OpenCL C 1.2).
  *
  * The host prepends this file to each kernel source (no -I include path, so
- * the kernel cache key always covers it).  Required define:
- *   CLN_WEIGHTING   0 uniform, 1 area, 2 angle, 3 max (DESIGN section 3.1)
+ * the kernel cache key always covers it).  Optional defines, each needed only
+ * by the helpers that use it:
+ *   CLN_WEIGHTING         0 uniform, 1 area, 2 angle, 3 max (docs/algorithms.md):
+ *                         cln_weight_factors, cln_add_corner, cln_corner_terms, cln_add_pair
+ *   CLN_PACKED_POSITIONS  1 packed float xyz, 0 float4 rows: CLN_POSITIONS and its loads
  */
 #ifndef CLNORMALS_H
 #define CLNORMALS_H
@@ -136,6 +139,7 @@ CLN_INLINE void cln_stable_cross(float ax, float ay, float az, float bx, float b
     cln_cross(ux, uy, uz, vx, vy, vz, cx, cy, cz);
 }
 
+#ifdef CLN_WEIGHTING /* the weighting helpers: only kernels that weight corners define it */
 /* The weight of a corner as two factors, w n_f = (c * first) * second,
  * ordered so that no factor overflows (c * first has magnitude <= 1 for
  * every weighting but area).  c = a x b for the corner's edges
@@ -242,6 +246,7 @@ CLN_INLINE void cln_add_pair(CLN_POSITIONS positions, int j, int k, float px, fl
     cln_add_corner(jx - px, jy - py, jz - pz, kx - px, ky - py, kz - pz, kx - jx, ky - jy, kz - jz, sx, sy, sz);
 }
 #endif
+#endif /* CLN_WEIGHTING */
 
 /* Replace s by normalize(s), or (0, 0, 0) when s is zero.  When |s|^2 would
  * leave [1e-30, 1e30], s is first scaled by 2^100 or 2^-100 (exact): any

@@ -1,5 +1,5 @@
 /* concavity_signs -- per vertex, the parity of the mesh crossings of the
- * open segment from the vertex to a center (DESIGN 3.6), decided exactly.
+ * open segment from the vertex to a center (docs/algorithms.md), decided exactly.
  *
  * Points are quantized by the host to integers (clnormals/concavity.py:
  * a grid of 2^19 steps, |differences| < 2^19), so every predicate below is
@@ -11,7 +11,7 @@
  * antisymmetric in the edge's direction, so on a consistently wound mesh a
  * segment through an edge or a vertex is counted exactly once, for the
  * same input always the same way: no randomness.
- * Defines: none besides clnormals.h's.
+ * Defines: none.
  */
 
 CLN_INLINE int cln_sign(long x)

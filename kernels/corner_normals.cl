@@ -1,4 +1,4 @@
-/* corner_normals -- crease-aware normals, one per corner (DESIGN 3.3).
+/* corner_normals -- crease-aware normals, one per corner (docs/algorithms.md).
  * Read the topology's internal vertex order; write rows in the caller's
  * corner order (row f * 3 + k is corner k of caller face f).  Gathers in an
  * order fixed by the topology: no atomics, the same input gives the same bits.
@@ -34,6 +34,13 @@
 #endif
 #ifndef CLN_FAN
 #error "define CLN_FAN (0: cone rule, 1: fan rule; for corner_normals_loop)"
+#endif
+/* A kernel parameter that only the fan rule has (the cone rule reads no edge
+ * adjacency, so the host passes nothing in its place). */
+#if CLN_FAN
+#define CLN_FAN_PARAMETER(declaration) declaration,
+#else
+#define CLN_FAN_PARAMETER(declaration)
 #endif
 #ifndef CLN_FACE_ORDER
 #error "define CLN_FACE_ORDER (1: output rows through face_order, 0: identity)"
@@ -73,8 +80,8 @@ CLN_INLINE void cln_pair_terms(CLN_POSITIONS positions, int j, int k, float px, 
  *                            at 2 (s * V + v); unused slots hold (v, v)
  *          overflow_offsets  (V + 1,) int; a non-empty row marks a vertex with
  *                            more corners, left to corner_normals_loop
- *          slot_links        (V,) int (fan rule only; not read by the cone
- *                            rule): bit CLN_PAIR_BIT(s, t) set when the
+ *          slot_links        (V,) int (fan rule only: the cone rule's kernel
+ *                            has no such parameter): bit CLN_PAIR_BIT(s, t) set when the
  *                            corners in slots s and t share a manifold,
  *                            consistently wound edge; bit 15 set when those
  *                            links connect all of v's corners; bits 16-18 the
@@ -102,7 +109,7 @@ CLN_INLINE void cln_pair_cross(CLN_POSITIONS positions, int j, int k, float px, 
 __kernel void corner_normals_fused(CLN_POSITIONS positions,
                                    __global const int *slots,
                                    __global const int *overflow_offsets,
-                                   __global const int *slot_links,
+                                   CLN_FAN_PARAMETER(__global const int *slot_links)
                                    // outputs
                                    __global uchar *kinds,
                                    __global float *vertex_normals,
@@ -217,7 +224,7 @@ CLN_INLINE void cln_store_slots(int chosen, int v, int n_vertices, const float *
  */
 __kernel void corner_normals_crease(CLN_POSITIONS positions,
                                     __global const int *slots,
-                                    __global const int *slot_links,
+                                    CLN_FAN_PARAMETER(__global const int *slot_links)
                                     __global const uchar *kinds,
                                     // outputs
                                     __global float *slot_normals,
@@ -365,7 +372,7 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
                                   __global const int *faces,
                                   __global const int *offsets,
                                   __global const int *corners,
-                                  __global const int *links,
+                                  CLN_FAN_PARAMETER(__global const int *links)
                                   __global const int *face_order,
                                   __global const int *vertices,
                                   // outputs

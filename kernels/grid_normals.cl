@@ -1,4 +1,4 @@
-/* grid_normals -- smooth vertex normals of a regular H x W grid (DESIGN 3.5),
+/* grid_normals -- smooth vertex normals of a regular H x W grid (docs/algorithms.md),
  * with no index or adjacency buffer: vertex (i, j) reads only its 6 grid
  * neighbours n_0..n_5 (counter-clockwise; clnormals/grid.py, NEIGHBOURS)
  * and sums the corner terms of its triangles (v, n_k, n_k+1) with the same

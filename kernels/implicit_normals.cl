@@ -1,5 +1,5 @@
 /* implicit_normals -- the normalized gradient of a user's implicit surface
- * f(p) = 0 at each vertex (DESIGN 3.6).  The host generates, between the
+ * f(p) = 0 at each vertex (docs/algorithms.md).  The host generates, between the
  * header and this file, the functions
  *   float  cln_implicit_f(float3 p, __constant float *cln_params)
  *   float3 cln_implicit_grad(float3 p, __constant float *cln_params)

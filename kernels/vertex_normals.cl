@@ -1,4 +1,4 @@
-/* vertex_normals -- smooth per-vertex normals, two ways (DESIGN 3.1).
+/* vertex_normals -- smooth per-vertex normals, two ways (docs/algorithms.md).
  * Both are gathers in an order fixed by the topology: no atomics, the same
  * input always gives the same bits.  Both read and write the topology's
  * internal vertex order (restore_order.cl maps the result back when that

@@ -11,9 +11,10 @@ import pytest
 import trimesh
 
 import clnormals
-from clnormals import implicit, reference
+from clnormals import implicit, metrics
 
-from .conftest import REAL_MESHES, angles_deg, assert_unit_or_zero, load_real_mesh
+from . import oracles
+from .helpers import REAL_MESHES, angles_deg, assert_unit_or_zero, load_real_mesh
 
 
 def icosphere(level: int, radius: float = 1.0, center=(0.0, 0.0, 0.0)):
@@ -47,7 +48,7 @@ def assert_signs_are_right(signs, vertices, faces, center):
     length = np.linalg.norm(towards, axis=1, keepdims=True)
     step = 1e-4 * np.linalg.norm(np.ptp(p, axis=0))
     probe = p + step * np.divide(towards, length, out=np.zeros_like(towards), where=length > 0)
-    inside = reference.winding_numbers(probe, vertices, faces) > 0.5
+    inside = oracles.winding_numbers(probe, vertices, faces) > 0.5
     wrong = np.flatnonzero((signs == 1) != inside)
     assert wrong.size == 0, f"{wrong.size} signs disagree with the winding number, e.g. vertices {wrong[:5]}"
 
@@ -119,6 +120,7 @@ def test_concavity_signs_of_a_torus(queue):
     assert_signs_point_outward(signs, vertices, faces, np.zeros(3))
 
 
+@pytest.mark.slow
 def test_concavity_signs_of_a_dented_sphere(queue):
     vertices, faces = dented_sphere()
     assert trimesh.Trimesh(vertices, faces, process=False).is_watertight
@@ -134,6 +136,7 @@ def test_concavity_signs_of_a_dented_sphere(queue):
         assert_signs_point_outward(signs, vertices, faces, center, fraction=0.99)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not REAL_MESHES, reason="no ../shared/meshes")
 def test_concavity_signs_of_spot(queue):
     mesh = load_real_mesh("spot.obj")
@@ -199,20 +202,20 @@ BUILTIN_PARAMS = {
 def test_builtins_agree_with_their_analytic_gradients(name, queue):
     _, _, params = implicit.resolve(name, None, BUILTIN_PARAMS[name])
     # a mesh close to the surface: points on it, jittered by 1% of its size
-    points = reference.implicit_surface_points(name, params, noise=0.01, seed=2).astype(np.float32)
+    points = oracles.implicit_surface_points(name, params, noise=0.01, seed=2).astype(np.float32)
     normals = clnormals.implicit_normals(points, name, params=BUILTIN_PARAMS[name], queue=queue)
     assert_unit_or_zero(normals)
-    expected = reference.implicit_gradients(name, points, params)
+    expected = oracles.implicit_gradients(name, points, params)
     assert angles_deg(normals, expected).max() <= 0.01
     # with no noise the gradient is the surface's own normal
-    on_surface = reference.implicit_surface_points(name, params, seed=3).astype(np.float32)
-    exact = reference.implicit_gradients(name, on_surface, params)
+    on_surface = oracles.implicit_surface_points(name, params, seed=3).astype(np.float32)
+    exact = oracles.implicit_gradients(name, on_surface, params)
     assert angles_deg(clnormals.implicit_normals(on_surface, name, params=BUILTIN_PARAMS[name]), exact).max() <= 0.01
 
 
 def test_user_expressions_gradients_and_parameters(queue):
     points = near_surface_points("sphere")
-    expected = reference.implicit_gradients("sphere", points, {"center": np.zeros(3)})
+    expected = oracles.implicit_gradients("sphere", points, {"center": np.zeros(3)})
     by_differences = clnormals.implicit_normals(points, "dot(p, p) - 4.0f", queue=queue)
     by_gradient = clnormals.implicit_normals(points, "dot(p, p) - 4.0f", grad="2.0f * p", queue=queue)
     assert angles_deg(by_differences, expected).max() <= 0.01
@@ -220,7 +223,7 @@ def test_user_expressions_gradients_and_parameters(queue):
     shifted = clnormals.implicit_normals(
         points, "dot(p - c, p - c) - r * r", params={"c": (1.0, 0.0, 0.0), "r": 2.0}, queue=queue
     )
-    expected_shifted = reference.implicit_gradients("sphere", points, {"center": np.array([1.0, 0.0, 0.0])})
+    expected_shifted = oracles.implicit_gradients("sphere", points, {"center": np.array([1.0, 0.0, 0.0])})
     assert angles_deg(shifted, expected_shifted).max() <= 0.01
     # an expression undefined at some vertices gives zeros there, not NaN
     undefined = clnormals.implicit_normals(points, "sqrt(p.x) - 1.0f", queue=queue)
@@ -247,14 +250,14 @@ def test_a_bad_expression_reports_the_expression_and_the_log(queue):
 
 
 def test_expressions_are_built_once(queue):
-    from clnormals.opencl import programs
+    from clnormals.backends.opencl import programs
 
     points = near_surface_points("sphere")
     clnormals.implicit_normals(points, "dot(p, p) - 2.0f", queue=queue)
-    built = len(programs._kernels)
+    built = programs.program_count()
     for radius in (1.0, 2.0, 3.0):  # parameters are arguments, not sources
         clnormals.implicit_normals(points, "dot(p, p) - r", params={"r": radius}, queue=queue)
-    assert len(programs._kernels) == built + 1
+    assert programs.program_count() == built + 1
 
 
 # -- transforms -----------------------------------------------------------------------------------
@@ -275,7 +278,7 @@ def transformed(vertices: np.ndarray, matrix: np.ndarray) -> np.ndarray:
 
 
 def well_conditioned(vertices, faces, weighting) -> np.ndarray:
-    return reference.condition_numbers(vertices.astype(np.float64), faces, weighting) <= 100
+    return metrics.condition_numbers(vertices.astype(np.float64), faces, weighting) <= 100
 
 
 @pytest.mark.parametrize("reflect", [False, True])

@@ -11,7 +11,7 @@ import trimesh
 import clnormals
 from clnormals import cli, diagnose
 
-from .conftest import REAL_MESHES, load_real_mesh
+from .helpers import REAL_MESHES, load_real_mesh
 
 
 def read_back(path) -> trimesh.Trimesh:
@@ -100,7 +100,7 @@ def test_real_mesh_round_trip(suffix, tmp_path, capsys):
 
 
 def clnormals_mesh_path(name: str):
-    from .conftest import MESH_DIR
+    from .helpers import MESH_DIR
 
     return MESH_DIR / name
 

@@ -12,17 +12,20 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import clnormals
-from clnormals import reference
+from clnormals.backends import numpy as specification
 
-from .conftest import REAL_MESHES, angles_deg, assert_unit_or_zero, load_real_mesh, procedural_mesh
-from .test_vertex_normals import random_meshes
+from . import oracles
+from .helpers import (
+    REAL_MESHES,
+    angles_deg,
+    assert_corners_match_reference,
+    load_real_mesh,
+    procedural_mesh,
+    random_meshes,
+)
 
 RULES = clnormals.RULES
 WEIGHTINGS = clnormals.WEIGHTINGS
-MARGIN = 1e-4
-"""Corners whose smooth/sharp decisions are this close to the threshold (in
-n_f . n_g) may be decided either way by float32 rounding; the tight rule is
-applied to the others, and their count is bounded."""
 
 
 def opencl_corners(vertices, faces, crease_angle, weighting="area", rule="cone", reorder=None, queue=None):
@@ -30,36 +33,6 @@ def opencl_corners(vertices, faces, crease_angle, weighting="area", rule="cone",
     return clnormals.corner_normals(
         vertices, topology, crease_angle=crease_angle, weighting=weighting, rule=rule, queue=queue
     )
-
-
-def assert_corners_match_reference(normals, vertices, faces, crease_angle, weighting, rule, *, max_ambiguous=0.01):
-    """DESIGN section 2 applied per corner: within 0.01 deg (p99 1e-3 deg)
-    where the sum is well conditioned (kappa <= 100) and no decision is
-    within MARGIN of the threshold; zero exactly where no face contributes;
-    unit-or-zero everywhere."""
-    normals = np.asarray(normals)
-    assert normals.shape == (len(faces), 3, 3)
-    rows = normals.reshape(-1, 3)
-    assert_unit_or_zero(rows)
-    details = reference.corner_normal_details(
-        np.asarray(vertices, np.float32).astype(np.float64), faces, crease_angle, weighting, rule
-    )
-    expected = details["normals"].reshape(-1, 3)
-    kappa, margin = details["kappa"].ravel(), details["margin"].ravel()
-    decided = margin > MARGIN
-    assert (~decided).sum() <= max_ambiguous * decided.size, (
-        f"{(~decided).sum()} of {decided.size} corners are ambiguous"
-    )
-    no_sum = (details["magnitude"].ravel() == 0) & decided
-    assert np.all(rows[no_sum] == 0), "a corner without contributions got a non-zero normal"
-    good = (kappa <= 100) & decided
-    assert np.all(np.linalg.norm(rows[good], axis=1) > 0.5), "a well-conditioned corner got a zero normal"
-    if good.any():
-        error = angles_deg(rows[good], expected[good])
-        where = np.flatnonzero(good)[np.argmax(error)]
-        assert error.max() <= 0.01, f"max error {error.max():.3g} deg at corner {where} ({rule}, {weighting})"
-        assert np.percentile(error, 99) <= 1e-3, f"p99 error {np.percentile(error, 99):.3g} deg"
-    return expected.reshape(-1, 3, 3)
 
 
 # -- analytic truths -----------------------------------------------------------
@@ -117,7 +90,7 @@ def fold_around_a_vertex():
 
 def test_cone_and_fan_differ_where_a_sharp_edge_separates_close_faces(queue):
     vertices, faces = fold_around_a_vertex()
-    n, _ = reference.face_normals(vertices.astype(np.float64), faces)
+    n, _ = specification.face_normals(vertices.astype(np.float64), faces)
     angle = lambda f, g: angles_deg(n[[f]], n[[g]])[0]  # noqa: E731
     assert angle(0, 1) > 30 and angle(2, 3) > 30 and angle(0, 3) < 30  # the premise
     cone = opencl_corners(vertices, faces, 30.0, "area", "cone", None, queue)
@@ -135,7 +108,7 @@ def test_zero_area_corner_takes_the_smooth_vertex_normal(rule, weighting, queue)
     vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1], [2, 0, 0]], np.float32)
     faces = np.array([[0, 1, 2], [0, 3, 1], [0, 1, 4], [2, 2, 3]])  # a flat face, a wall, collinear, repeated
     normals = opencl_corners(vertices, faces, 30.0, weighting, rule, None, queue)
-    smooth = reference.vertex_normals(vertices.astype(np.float64), faces, weighting)
+    smooth = specification.vertex_normals(vertices.astype(np.float64), faces, weighting)
     for f in (2, 3):
         assert angles_deg(normals[f], smooth[faces[f]]).max() < 1e-5
         assert np.array_equal(np.any(normals[f] != 0, axis=1), np.any(smooth[faces[f]] != 0, axis=1))
@@ -146,7 +119,7 @@ def test_zero_area_corner_takes_the_smooth_vertex_normal(rule, weighting, queue)
 def test_zero_crease_angle_gives_face_normals(rule, queue):
     vertices, faces = procedural_mesh(2000, seed=3)
     normals = opencl_corners(vertices, faces, 0.0, "area", rule, None, queue)
-    face_normals, _ = reference.face_normals(vertices.astype(np.float64), faces)
+    face_normals, _ = specification.face_normals(vertices.astype(np.float64), faces)
     assert angles_deg(normals.reshape(-1, 3), np.repeat(face_normals, 3, axis=0)).max() < 1e-3
 
 
@@ -154,7 +127,7 @@ def test_zero_crease_angle_gives_face_normals(rule, queue):
 def test_full_crease_angle_gives_vertex_normals(rule, queue):
     vertices, faces = procedural_mesh(5120, seed=4)  # a whole noisy sphere: closed, so every fan is a ring
     normals = opencl_corners(vertices, faces, 180.0, "area", rule, None, queue)
-    smooth = reference.vertex_normals(vertices.astype(np.float64), faces, "area")
+    smooth = specification.vertex_normals(vertices.astype(np.float64), faces, "area")
     assert angles_deg(normals.reshape(-1, 3), smooth[faces].reshape(-1, 3)).max() < 1e-3
 
 
@@ -165,9 +138,9 @@ def brute_force_fan(vertices, faces, crease_angle, weighting):
     """The fan rule by a literal walk: for each corner, grow its set of faces
     around the vertex by crossing shared edges that join exactly two faces of
     opposite winding whose normals are within the angle.  Pure Python."""
-    normals, _ = reference.face_normals(vertices, faces)
-    weights = reference.corner_weights(vertices, faces, weighting)
-    smooth = reference.vertex_normals(vertices, faces, weighting)
+    normals, _ = specification.face_normals(vertices, faces)
+    weights = specification.corner_weights(vertices, faces, weighting)
+    smooth = specification.vertex_normals(vertices, faces, weighting)
     threshold = np.cos(np.radians(crease_angle))
     faces = [tuple(int(i) for i in face) for face in faces]
     directed = {}
@@ -210,7 +183,7 @@ def test_reference_fan_equals_a_literal_walk(weighting, crease_angle):
     vertices = sphere.vertices * (1 + 0.3 * rng.random((len(sphere.vertices), 1)))
     faces = np.vstack([sphere.faces[:-6], [[0, 0, 1], [2, 3, 4]]])  # holes, a degenerate face, a duplicate
     expected = brute_force_fan(vertices, faces, crease_angle, weighting)
-    actual = reference.corner_normals(vertices, faces, crease_angle, weighting, "fan")
+    actual = specification.corner_normals(vertices, faces, crease_angle, weighting, "fan")
     assert np.allclose(actual, expected, atol=1e-12)
 
 
@@ -220,8 +193,8 @@ def test_reference_cone_equals_the_seed_scan_on_soups(crease_angle):
         triangles = mesh.vertices[mesh.faces].astype(np.float32).astype(np.float64)
         points, index = clnormals.weld(triangles.reshape(-1, 3))
         faces = index.reshape(-1, 3)
-        expected = reference.seed_soup_normals(triangles, crease_angle)
-        actual = reference.corner_normals(points.astype(np.float64), faces, crease_angle, "area", "cone")
+        expected = oracles.seed_soup_normals(triangles, crease_angle)
+        actual = specification.corner_normals(points.astype(np.float64), faces, crease_angle, "area", "cone")
         assert np.allclose(actual, expected, atol=1e-12)
 
 

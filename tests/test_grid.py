@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 import clnormals
-from clnormals import reference
+from clnormals import metrics
+from clnormals.backends import numpy as specification
 from clnormals.grid import Grid, grid_faces
 
-from .conftest import angles_deg, assert_directions_agree, assert_matches_reference, assert_unit_or_zero
+from .helpers import angles_deg, assert_directions_agree, assert_matches_reference, assert_unit_or_zero
 
 WRAPS = [(False, False), (True, False), (False, True), (True, True)]
 
@@ -55,7 +56,7 @@ def test_faces_of_a_small_grid_are_as_documented():
     # x growing with j and y with i faces +z
     flat = random_grid((3, 4), "flat", 0) * np.float32([1, 1, 0])
     for diagonal in clnormals.DIAGONALS:
-        normals = reference.face_normals(flat.reshape(-1, 3).astype(np.float64), grid_faces((3, 4), diagonal))[0]
+        normals = specification.face_normals(flat.reshape(-1, 3).astype(np.float64), grid_faces((3, 4), diagonal))[0]
         assert np.allclose(normals, [0, 0, 1])
 
 
@@ -73,7 +74,7 @@ def test_grid_equals_the_mesh_path(shape, kind, diagonal, weighting, queue):
         flat = normals.reshape(-1, 3)
         assert_matches_reference(flat, vertices, faces, weighting)
         # the two OpenCL paths agree with each other where the sum is well conditioned
-        kappa = reference.condition_numbers(vertices.astype(np.float64), faces, weighting)
+        kappa = metrics.condition_numbers(vertices.astype(np.float64), faces, weighting)
         good = kappa <= 100
         assert_directions_agree(flat[good], mesh_path[good], 0.01)
 
@@ -87,7 +88,7 @@ def test_a_large_grid_equals_the_mesh_path(queue):
         normals = clnormals.grid_normals(points, weighting=weighting, queue=queue).reshape(-1, 3)
         mesh_path = clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)
         assert_unit_or_zero(normals)
-        kappa = reference.condition_numbers(vertices.astype(np.float64), faces, weighting)
+        kappa = metrics.condition_numbers(vertices.astype(np.float64), faces, weighting)
         good = kappa <= 100
         assert good.mean() > 0.99
         assert_directions_agree(normals[good], mesh_path[good], 0.01)
@@ -141,7 +142,8 @@ def test_heightfields_equal_their_points_and_the_reference(weighting, diagonal, 
         spacing = (0.7, 1.3)
         for wrap in wraps_for(shape):
             normals = clnormals.heightfield_normals(heights, spacing, weighting=weighting, diagonal=diagonal, wrap=wrap)
-            expected = reference.heightfield_normals(heights, spacing, weighting, diagonal, wrap)
+            grid = Grid(shape, diagonal=diagonal, wrap=wrap, spacing=spacing)
+            expected = specification.grid_normals(heights, grid, weighting)
             assert_unit_or_zero(normals.reshape(-1, 3))
             assert_directions_agree(normals.reshape(-1, 3), expected.reshape(-1, 3), 0.01)
             if wrap == (False, False):

@@ -10,10 +10,9 @@ import pyopencl as cl
 import pytest
 
 import clnormals
-from clnormals.opencl import buffers, context, programs
-from clnormals.opencl.device_topology import DeviceTopology
+from clnormals.backends.opencl import buffers, context, device_topology, programs
 
-from .conftest import procedural_mesh
+from .helpers import procedural_mesh
 
 
 def fake_device(kind, platform_name, platform_version):
@@ -66,12 +65,12 @@ def test_build_error_carries_log(tmp_path, monkeypatch, queue):
     with pytest.raises(
         programs.KernelBuildError, match=r"(?s)building broken.cl with -DX=1 failed on .*undefined_name"
     ):
-        programs.kernels(queue.context, "broken.cl", ("broken",), X=1)
+        programs.kernels(queue.context, "broken.cl", X=1)
 
 
 def test_programs_and_kernels_are_built_once(queue):
-    first = programs.kernels(queue.context, "restore_order.cl", ("restore_order",))
-    again = programs.kernels(queue.context, "restore_order.cl", ("restore_order",))
+    first = programs.kernels(queue.context, "restore_order.cl")
+    again = programs.kernels(queue.context, "restore_order.cl")
     assert first is again and first["restore_order"] is again["restore_order"]
 
 
@@ -79,10 +78,10 @@ def test_topology_uploaded_once_per_context(queue):
     vertices, faces = procedural_mesh(500)
     topology = clnormals.Topology(faces, len(vertices), reorder="rcm")
     clnormals.vertex_normals(vertices, topology, queue=queue)
-    device = DeviceTopology.of(topology, queue.context)
-    slots = device.constant("slots")
+    constants = device_topology.constants_of(topology, queue.context)
+    slots = constants["slots"]
     clnormals.vertex_normals(vertices * 2, topology, queue=queue)
-    assert DeviceTopology.of(topology, queue.context) is device and device.constant("slots") is slots
+    assert device_topology.constants_of(topology, queue.context) is constants and constants["slots"] is slots
 
 
 def test_poison_fills_nan(queue):
@@ -99,7 +98,8 @@ def test_poisoned_output_catches_unwritten_rows(queue, monkeypatch, reorder):
     that the harness itself detects it by launching over too few items."""
     vertices, faces = procedural_mesh(200)
     topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
-    monkeypatch.setattr(buffers, "global_size", lambda n: (buffers.LOCAL_SIZE,))  # fewer work-items than vertices
+    # fewer work-items than vertices
+    monkeypatch.setattr(buffers, "global_size", lambda n, local: (buffers.LOCAL_SIZE,))
     normals = clnormals.vertex_normals(vertices, topology, queue=queue)
     # only the first LOCAL_SIZE caller rows are written by the last pass
     assert np.isnan(normals[buffers.LOCAL_SIZE :]).all()
@@ -120,7 +120,9 @@ def test_explicit_queue_on_another_context(queue):
     first = clnormals.vertex_normals(vertices, topology, queue=queue)
     second = clnormals.vertex_normals(vertices, topology, queue=other)
     assert first.tobytes() == second.tobytes()
-    assert DeviceTopology.of(topology, queue.context) is not DeviceTopology.of(topology, other.context)
+    assert device_topology.constants_of(topology, queue.context) is not device_topology.constants_of(
+        topology, other.context
+    )
 
 
 def test_read_only_and_non_contiguous_inputs(queue):

@@ -13,10 +13,9 @@ import pyopencl.array as cl_array
 import pytest
 
 import clnormals
-from clnormals import reference
+from clnormals.backends import numpy as specification
 
-from .conftest import assert_matches_reference, load_real_mesh, procedural_mesh
-from .test_corner_normals import assert_corners_match_reference
+from .helpers import assert_corners_match_reference, assert_matches_reference, load_real_mesh, procedural_mesh
 
 
 def deforming_frames(base: np.ndarray, faces: np.ndarray, n_frames: int, seed: int = 0):
@@ -59,6 +58,7 @@ def check_frames(pipe, frames, faces, delays=False):
     return kept
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("weighting", ["area", "angle"])
 def test_200_frames_of_a_real_mesh_each_match_their_reference(weighting, queue):
     mesh = load_real_mesh("rocker-arm.obj")
@@ -70,6 +70,7 @@ def test_200_frames_of_a_real_mesh_each_match_their_reference(weighting, queue):
         check_frames(pipe, frames, faces, delays=True)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("reorder", [None, "rcm"])
 def test_200_frames_of_a_procedural_mesh_each_match_their_reference(reorder, queue):
     base, faces = procedural_mesh(8000, seed=2)
@@ -276,4 +277,4 @@ def test_constructor_checks(queue):
         clnormals.NormalsPipeline(topology, weighting="mean")
     with pytest.raises(ValueError, match="crease_angle must be in"):
         clnormals.NormalsPipeline(topology, crease_angle=-5)
-    assert reference.vertex_normals(base, faces).shape == (len(base), 3)
+    assert specification.vertex_normals(base, faces).shape == (len(base), 3)

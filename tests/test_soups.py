@@ -13,10 +13,11 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import clnormals
-from clnormals import reference
+from clnormals import metrics
+from clnormals.backends import numpy as specification
 
-from .conftest import angles_deg, assert_unit_or_zero, procedural_mesh
-from .test_corner_normals import assert_corners_match_reference
+from . import oracles
+from .helpers import angles_deg, assert_corners_match_reference, assert_unit_or_zero, procedural_mesh
 
 RULES = clnormals.RULES
 
@@ -219,18 +220,18 @@ def test_random_soups_match_reference(triangles, crease_angle, weighting, rule):
     points, index = clnormals.weld(triangles.reshape(-1, 3))
     faces = index.reshape(-1, 3)
     if crease_angle is None:
-        expected = reference.vertex_normals(points.astype(np.float64), faces, weighting)[faces]
-        good = reference.condition_numbers(points.astype(np.float64), faces, weighting)[faces] <= 100
+        expected = specification.vertex_normals(points.astype(np.float64), faces, weighting)[faces]
+        good = metrics.condition_numbers(points.astype(np.float64), faces, weighting)[faces] <= 100
         assert angles_deg(normals[good], expected[good]).max(initial=0.0) <= 0.01
         # zero exactly where no face contributes (an exact cancellation, kappa = inf, may give any unit row)
-        _, magnitudes = reference.vertex_normal_sums(points.astype(np.float64), faces, weighting)
+        _, magnitudes = specification.vertex_normal_sums(points.astype(np.float64), faces, weighting)
         assert np.all(normals[magnitudes[faces] == 0] == 0)
     else:
         assert_corners_match_reference(normals, points, faces, crease_angle, weighting, rule, max_ambiguous=0.3)
     if crease_angle is not None and rule == "cone" and weighting == "area":
         # the seed's literal scan, where no decision is a float64 tie
-        seed = reference.seed_soup_normals(triangles, crease_angle)
-        details = reference.corner_normal_details(points.astype(np.float64), faces, crease_angle)
+        seed = oracles.seed_soup_normals(triangles, crease_angle)
+        details = specification.corner_normal_details(points.astype(np.float64), faces, crease_angle)
         good = (details["margin"] > 1e-9) & (details["kappa"] <= 100)
         assert angles_deg(normals[good], seed[good]).max(initial=0.0) <= 0.01
 

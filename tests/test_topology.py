@@ -9,7 +9,7 @@ import pytest
 import clnormals
 from clnormals.topology import SLOTS
 
-from .conftest import procedural_mesh
+from .helpers import procedural_mesh
 
 
 @pytest.mark.parametrize("reorder", [None, "rcm"])

@@ -1,4 +1,4 @@
-"""Every bad input of DESIGN section 2 is refused with the right type and a
+"""Every bad input of the accuracy rule of docs/algorithms.md is refused with the right type and a
 message that names the argument, the expectation and what was found."""
 
 from __future__ import annotations

@@ -11,9 +11,11 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 import clnormals
-from clnormals import reference
+from clnormals import metrics
+from clnormals.backends import numpy as specification
 
-from .conftest import (
+from . import oracles
+from .helpers import (
     REAL_MESHES,
     angles_deg,
     assert_directions_agree,
@@ -21,6 +23,7 @@ from .conftest import (
     assert_unit_or_zero,
     load_real_mesh,
     procedural_mesh,
+    random_meshes,
 )
 
 WEIGHTINGS = clnormals.WEIGHTINGS
@@ -84,31 +87,8 @@ def test_procedural_meshes_of_odd_sizes(n_faces, weighting, method, reorder, que
 def test_seed_oracle(weighting, queue):
     vertices, faces = procedural_mesh(80, seed=3)
     normals = clnormals.vertex_normals(vertices, faces, weighting=weighting, queue=queue)
-    expected = reference.seed_vertex_normals(vertices.astype(np.float64), faces, weighting)
+    expected = oracles.seed_vertex_normals(vertices.astype(np.float64), faces, weighting)
     assert_directions_agree(normals, expected, 1e-3)
-
-
-@st.composite
-def random_meshes(draw):
-    """Random vertices on an exact lattice (degeneracies and slivers exact in
-    float32) and faces with repeated indices, duplicated faces and isolated
-    vertices."""
-    n_vertices = draw(st.integers(1, 40))
-    # coordinates on a lattice (small integers, or quarters up to 64) where
-    # every float32 edge and cross product is exact, slivers included: the
-    # comparison then isolates what kappa measures (summation, weights,
-    # normalization).  Arbitrary floats would add edge rounding of
-    # ~eps |p| / |edge|, which no float32 kernel avoids and kappa does not
-    # see; slivers and scales are tested on their own below.
-    if draw(st.booleans()):
-        elements = st.integers(-4, 4).map(float)
-    else:
-        elements = st.integers(-256, 256).map(lambda q: q / 4.0)
-    vertices = draw(hnp.arrays(np.float32, (n_vertices, 3), elements=elements))
-    faces = draw(hnp.arrays(np.int64, (draw(st.integers(0, 80)), 3), elements=st.integers(0, n_vertices - 1)))
-    if len(faces) and draw(st.booleans()):
-        faces = np.concatenate([faces, faces[: len(faces) // 2]])  # duplicated faces
-    return vertices, faces
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -126,7 +106,7 @@ def test_rotation_equivariance(weighting, queue):
     rotation, _ = np.linalg.qr(np.random.default_rng(1).standard_normal((3, 3)))
     rotation *= np.sign(np.linalg.det(rotation))  # a proper rotation keeps windings
     rotated = (vertices.astype(np.float64) @ rotation.T).astype(np.float32)
-    kappa = reference.condition_numbers(vertices, faces, weighting)
+    kappa = metrics.condition_numbers(vertices, faces, weighting)
     good = kappa <= 100
     before = clnormals.vertex_normals(vertices, faces, weighting=weighting, queue=queue)
     after = clnormals.vertex_normals(rotated, faces, weighting=weighting, queue=queue)
@@ -181,7 +161,7 @@ def test_face_normals_match_reference(queue):
     faces = faces.copy()
     faces[5] = [3, 3, 4]
     normals, areas = clnormals.face_normals(vertices, faces, queue=queue, return_areas=True)
-    expected, expected_areas = reference.face_normals(vertices.astype(np.float64), faces)
+    expected, expected_areas = specification.face_normals(vertices.astype(np.float64), faces)
     assert_unit_or_zero(normals)
     assert np.array_equal(normals[5], np.zeros(3, np.float32)) and areas[5] == 0
     assert_directions_agree(normals, expected.astype(np.float32), 1e-3)
@@ -196,7 +176,7 @@ def _scaled_normals_agree(scale, weighting, method, reorder, queue):
     scaled_vertices = (vertices.astype(np.float64) * scale).astype(np.float32)
     scaled = opencl_normals(scaled_vertices, faces, weighting, method, reorder, queue)
     assert_unit_or_zero(scaled)
-    good = reference.condition_numbers(vertices, faces, weighting) <= 100
+    good = metrics.condition_numbers(vertices, faces, weighting) <= 100
     assert_directions_agree(scaled[good], base[good], 1e-3)
 
 
@@ -216,11 +196,13 @@ def test_area_weighting_below_the_squared_range(method, reorder, queue):
 
 
 def test_auto_method_picks_by_argument(queue, monkeypatch):
-    from clnormals import opencl
+    from clnormals.backends.opencl import vertex_normals as opencl_vertex_normals
 
     used = []
-    real = opencl.vertex_normals
-    monkeypatch.setattr(opencl, "vertex_normals", lambda *a, **k: used.append(k["method"]) or real(*a, **k))
+    real = opencl_vertex_normals.vertex_normals
+    monkeypatch.setattr(
+        opencl_vertex_normals, "vertex_normals", lambda *a, **k: used.append(k["method"]) or real(*a, **k)
+    )
     vertices, faces = procedural_mesh(100)
     clnormals.vertex_normals(vertices, faces, queue=queue)
     clnormals.vertex_normals(vertices, clnormals.Topology(faces, len(vertices)), queue=queue)
@@ -233,7 +215,7 @@ def test_sliver_triangles(far, weighting, queue):
     # the corner at the far vertex has sin ~ 7e-5 (1e3) or ~7e-7 (1e5)
     vertices = np.array([[0, 0, 0], [0, 0, 1], [23, 65.94922, far]], np.float32)
     faces = [[2, 1, 0]]
-    expected = reference.vertex_normals(vertices.astype(np.float64), faces, weighting)
+    expected = specification.vertex_normals(vertices.astype(np.float64), faces, weighting)
     # the face kernel uses the two shortest edges: exact to float32 precision
     robust = opencl_normals(vertices, faces, weighting, "gather", None, queue)
     assert_directions_agree(robust, expected, 1e-4)
@@ -250,7 +232,7 @@ def test_sliver_triangles(far, weighting, queue):
 def test_sliver_face_normals(queue):
     vertices = np.array([[23, 65.94922, 1e5], [0, 0, 1], [0, 0, 0]], np.float32)  # sharp corner first
     normals = clnormals.face_normals(vertices, [[0, 1, 2]], queue=queue)
-    expected, _ = reference.face_normals(vertices.astype(np.float64), [[0, 1, 2]])
+    expected, _ = specification.face_normals(vertices.astype(np.float64), [[0, 1, 2]])
     assert_directions_agree(normals, expected, 1e-4)
 
 

@@ -1,12 +1,12 @@
-"""OpenCL stage: normals of regular grids (kernels/grid_normals.cl)."""
+"""OpenCL: normals of regular grids (kernels/grid_normals.cl)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pyopencl as cl
 
-from ..grid import DIAGONALS, Grid
-from ..validate import WEIGHTINGS
+from ...grid import Grid
+from ...validate import DIAGONALS, WEIGHTINGS
 from . import buffers
 from .programs import kernels
 
@@ -17,12 +17,6 @@ def _kernels(context: cl.Context, grid: Grid, weighting: str) -> tuple[cl.Kernel
     found = kernels(
         context,
         "grid_normals.cl",
-        (
-            "grid_normals_interior",
-            "grid_normals_edges",
-            "grid_normals_heightfield_interior",
-            "grid_normals_heightfield_edges",
-        ),
         CLN_WEIGHTING=WEIGHTINGS.index(weighting),
         CLN_DIAGONAL=DIAGONALS.index(grid.diagonal),
         CLN_WRAP_ROWS=int(grid.wrap[0]),
@@ -72,11 +66,8 @@ def enqueue_grid_normals(
     height, width = grid.shape
     interior, edges = _kernels(queue.context, grid, weighting)
     buffers.poison(queue, normals, 12 * grid.n_vertices)
-    local = buffers.LOCAL_SIZE
-    for kernel in (interior, edges):  # a device whose limit for these kernels is lower: a power of two that divides
-        limit = kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, queue.device)
-        while local > limit:
-            local //= 2
+    # a power of two that both kernels can run with on this device
+    local = min(buffers.fitting_local_size(kernel, queue.device) for kernel in (interior, edges))
     row_start, n_rows = interior_rows(grid)
     columns = interior_columns(width, local) if n_rows else []
     n_interior = sum(count for _, count, _ in columns)
@@ -93,12 +84,12 @@ def enqueue_grid_normals(
     # the edge columns of every row, then the interior columns of the rows the interior kernel left
     n_edge = height * (width - n_interior) + (2 * n_interior if n_rows < height else 0)
     launches.append((edges, (np.int32(n_interior), np.int32(n_edge)), (padded(n_edge),), (local,)))
-    events = []
-    with buffers.launch_lock:
-        for kernel, arguments, size, local_size in launches:
-            kernel.set_args(frame, normals, *sizes, *arguments, *spacing)
-            events.append(cl.enqueue_nd_range_kernel(queue, kernel, size, local_size, wait_for=wait_for))
-    return events
+    return [
+        buffers.launch(
+            kernel, queue, size, frame, normals, *sizes, *arguments, *spacing, local_size=local_size, wait_for=wait_for
+        )
+        for kernel, arguments, size, local_size in launches
+    ]
 
 
 def grid_normals(
@@ -118,7 +109,8 @@ def grid_normals(
     -------
     (H, W, 3) float32: unit rows, or (0, 0, 0) where no triangle has area
     """
-    positions = buffers.upload(queue, frame)
-    result = buffers.HostResult(queue, (*grid.shape, 3), out=out)
-    events = enqueue_grid_normals(queue, grid, positions, result.buffer, weighting=weighting)
-    return result.fetch(events)
+    result = np.empty((*grid.shape, 3), np.float32) if out is None else out
+    positions, uploaded = buffers.upload(queue, frame)
+    output = buffers.HostOutput(queue, result)
+    events = enqueue_grid_normals(queue, grid, positions, output.buffer, weighting=weighting, wait_for=uploaded)
+    return output.fetch(events)

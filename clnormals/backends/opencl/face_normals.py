@@ -1,11 +1,12 @@
-"""OpenCL stage: per-face unit normals, areas and corner weights."""
+"""OpenCL: per-face unit normals, areas and corner weights (kernels/face_normals.cl)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pyopencl as cl
 
-from ..validate import WEIGHTINGS
+from ...topology import Topology
+from ...validate import WEIGHTINGS
 from . import buffers
 from .programs import kernels
 
@@ -32,7 +33,6 @@ def enqueue_face_normals(
     kernel = kernels(
         queue.context,
         "face_normals.cl",
-        ("face_normals",),
         CLN_WEIGHTING=WEIGHTINGS.index(weighting),
         CLN_PACKED_POSITIONS=int(packed_positions),
     )["face_normals"]
@@ -45,36 +45,48 @@ def enqueue_face_normals(
     )
 
 
-def face_normals(vertices: np.ndarray, faces: np.ndarray, *, queue: cl.CommandQueue) -> tuple[np.ndarray, np.ndarray]:
+def face_normals(
+    vertices: np.ndarray,
+    topology: Topology,
+    *,
+    queue: cl.CommandQueue,
+    out: np.ndarray | None = None,
+    areas_out: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Unit face normals and areas on OpenCL.
 
     Parameters
     ----------
     vertices : (V, 3) float32, validated
-    faces : (F, 3) int32, validated
+    topology : Topology (its caller-order faces are used)
+    out : (F, 3) float32 array to write the normals into, validated; or None
+    areas_out : (F,) float32 array to write the areas into, validated; or None
 
     Returns
     -------
     normals : (F, 3) float32; (0, 0, 0) for zero-area faces
     areas : (F,) float32
     """
-    n_faces = faces.shape[0]
+    n_faces = topology.n_faces
+    normals = np.empty((n_faces, 3), np.float32) if out is None else out
+    areas = np.empty(n_faces, np.float32) if areas_out is None else areas_out
     if n_faces == 0:
-        return np.zeros((0, 3), np.float32), np.zeros(0, np.float32)
-    positions = buffers.upload(queue, vertices)
-    face_buffer = buffers.upload(queue, faces)
-    normals = buffers.HostResult(queue, (n_faces, 3))
-    areas = buffers.HostResult(queue, (n_faces,))
-    unused_weights = cl.Buffer(queue.context, cl.mem_flags.WRITE_ONLY, 16)
+        return normals, areas
+    positions, uploaded = buffers.upload(queue, vertices)
+    faces, faces_uploaded = buffers.upload(queue, topology.faces)
+    normal_output = buffers.HostOutput(queue, normals)
+    area_output = buffers.HostOutput(queue, areas)
+    unused_weights = cl.Buffer(queue.context, cl.mem_flags.WRITE_ONLY, 16)  # written for "angle" and "max" only
     event = enqueue_face_normals(
         queue,
         positions,
-        face_buffer,
+        faces,
         n_faces,
-        normals.buffer,
-        areas.buffer,
+        normal_output.buffer,
+        area_output.buffer,
         unused_weights,
         weighting="area",
         packed_positions=True,
+        wait_for=(uploaded or []) + (faces_uploaded or []) or None,
     )
-    return normals.fetch([event]), areas.fetch([event])
+    return normal_output.fetch([event]), area_output.fetch([event])

@@ -1,9 +1,10 @@
 """Kernel sources, program builds and kernel objects, each made once.
 
-Programs are cached per (context, file, defines); every kernel is retrieved
-from its program once.  ``clnormals.h`` is prepended to each source rather
-than reached through ``-I``, so a build never depends on an include path and
-any cache keyed on the source text also covers the header.
+Programs are cached per (context, file, generated prefix, defines); their
+kernels are taken from ``program.all_kernels()`` once, so a caller names only
+the kernel it wants.  ``clnormals.h`` is prepended to each source rather than
+reached through ``-I``, so a build never depends on an include path and any
+cache keyed on the source text also covers the header.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ def kernel_dir() -> Path:
     candidates = [
         os.environ.get("CLNORMALS_KERNEL_DIR"),
         str(files("clnormals") / "kernels"),
-        str(Path(__file__).resolve().parents[2] / "kernels"),
+        str(Path(__file__).resolve().parents[3] / "kernels"),
     ]
     for candidate in candidates:
         if candidate and (Path(candidate) / HEADER).is_file():
@@ -49,22 +50,22 @@ def _options(defines: dict[str, int]) -> list[str]:
 
 
 _lock = threading.Lock()
-_kernels: dict[tuple, dict[str, cl.Kernel]] = {}
+_programs: dict[tuple, dict[str, cl.Kernel]] = {}
 
 
-def kernels(
-    context: cl.Context, filename: str, names: tuple[str, ...], prefix: str = "", **defines: int
-) -> dict[str, cl.Kernel]:
-    """The named kernels of ``filename`` built for ``context`` with ``defines``
-    (and ``prefix``, generated source placed between the header and the file).
+def kernels(context: cl.Context, filename: str, prefix: str = "", **defines: int) -> dict[str, cl.Kernel]:
+    """Every kernel of ``filename``, by name, built for ``context`` with
+    ``defines`` (each a ``-DNAME=value``; pass only those the file uses) and
+    ``prefix`` (generated source placed between the header and the file).
 
     Built on first request and cached; later calls return the same Kernel
-    objects.  A failed build raises KernelBuildError with the device names,
-    the options and the compiler log.
+    objects (shared: launch them through ``buffers.launch``).  A failed build
+    raises KernelBuildError with the device names, the options and the
+    compiler log.
     """
-    key = (context, filename, tuple(sorted(defines.items())), names, prefix)
+    key = (context, filename, prefix, tuple(sorted(defines.items())))
     with _lock:
-        found = _kernels.get(key)
+        found = _programs.get(key)
         if found is None:
             options = _options(defines)
             program = cl.Program(context, _source(filename, prefix))
@@ -75,6 +76,12 @@ def kernels(
                 raise KernelBuildError(
                     f"building {filename} with {' '.join(options)} failed on {devices}:\n{error}"
                 ) from error
-            found = {name: cl.Kernel(program, name) for name in names}
-            _kernels[key] = found
+            found = {kernel.function_name: kernel for kernel in program.all_kernels()}
+            _programs[key] = found
         return found
+
+
+def program_count() -> int:
+    """How many programs have been built in this process (for tests of the cache)."""
+    with _lock:
+        return len(_programs)

@@ -1,4 +1,4 @@
-"""OpenCL stage: crease-aware corner normals, cone or fan rule.
+"""OpenCL: crease-aware corner normals, cone or fan rule.
 
 Three kernels (kernels/corner_normals.cl): a fused one over the vertices
 with at most SLOTS corners, which stores one normal per vertex (or per slot
@@ -12,10 +12,10 @@ import math
 import numpy as np
 import pyopencl as cl
 
-from ..topology import SLOTS, Topology
-from ..validate import WEIGHTINGS
+from ...topology import SLOTS, Topology
+from ...validate import WEIGHTINGS
 from . import buffers
-from .device_topology import DeviceTopology
+from .device_topology import Workspace, shared_workspace
 from .programs import kernels
 
 
@@ -30,12 +30,6 @@ def _kernel(
     return kernels(
         context,
         "corner_normals.cl",
-        (
-            "corner_normals_fused",
-            "corner_normals_crease",
-            "corner_normals_scatter",
-            "corner_normals_loop",
-        ),
         CLN_WEIGHTING=WEIGHTINGS.index(weighting),
         CLN_PACKED_POSITIONS=int(packed),
         CLN_SLOTS=SLOTS,
@@ -58,7 +52,7 @@ def half_threshold_squared(crease_angle: float) -> np.float32:
 
 def enqueue_corner_normals(
     queue: cl.CommandQueue,
-    device_topology: DeviceTopology,
+    workspace: Workspace,
     positions: cl.Buffer,
     normals: cl.Buffer,
     *,
@@ -72,13 +66,13 @@ def enqueue_corner_normals(
     positions : (V * 3) float32 packed, caller vertex order (device buffer)
     normals : (F * 3 * 3) float32 (device buffer, output): row f * 3 + k for
         corner k of caller face f
-    Returns the events to wait for.  The caller holds ``device_topology.lock``
-    until they complete (scratch buffers are shared between calls).
+    Returns the events to wait for.  The caller holds ``workspace.lock``
+    until they complete.
     """
-    topology = device_topology.topology
+    topology = workspace.topology
     n_vertices, n_rows = topology.n_vertices, 3 * topology.n_faces
-    constant, scratch = device_topology.constant, device_topology.scratch
-    internal, packed, wait = device_topology.to_internal(queue, positions, wait_for)
+    constants, scratch = workspace.constants, workspace.scratch
+    internal, packed, wait = workspace.to_internal(queue, positions, wait_for)
     faces_reordered = topology.faces_reordered
     kinds = scratch("corner_kinds", n_vertices)
     vertex_normals = scratch("corner_vertex_normals", 12 * n_vertices)
@@ -90,32 +84,33 @@ def enqueue_corner_normals(
     ):
         buffers.poison(queue, buffer, nbytes)
 
-    # the cone rule reads no edge adjacency: any int buffer stands in (and the
-    # Topology never builds it)
-    links = constant("slot_links") if rule == "fan" else constant("csr_offsets")
-    fused = _kernel(queue.context, "corner_normals_fused", weighting, rule, packed, faces_reordered)
+    def kernel(name: str) -> cl.Kernel:
+        return _kernel(queue.context, name, weighting, rule, packed, faces_reordered)
+
+    # the fan rule's edge adjacency: a kernel parameter of the fan rule only
+    # (the cone rule reads none, and its Topology never builds it)
+    slot_links = (constants["slot_links"],) if rule == "fan" else ()
     stage1 = buffers.launch(
-        fused,
+        kernel("corner_normals_fused"),
         queue,
         n_vertices,
         internal,
-        constant("slots"),
-        constant("overflow_offsets"),
-        links,
+        constants["slots"],
+        constants["overflow_offsets"],
+        *slot_links,
         kinds,
         vertex_normals,
         half_threshold_squared(crease_angle),
         np.int32(n_vertices),
         wait_for=wait,
     )
-    crease = _kernel(queue.context, "corner_normals_crease", weighting, rule, packed, faces_reordered)
     stage1 = buffers.launch(
-        crease,
+        kernel("corner_normals_crease"),
         queue,
         n_vertices,
         internal,
-        constant("slots"),
-        links,
+        constants["slots"],
+        *slot_links,
         kinds,
         slot_normals,
         threshold(crease_angle),
@@ -123,13 +118,12 @@ def enqueue_corner_normals(
         np.int32(n_vertices),
         wait_for=[stage1],
     )
-    scatter = _kernel(queue.context, "corner_normals_scatter", weighting, rule, packed, faces_reordered)
     event = buffers.launch(
-        scatter,
+        kernel("corner_normals_scatter"),
         queue,
         n_rows,
-        constant("row_vertex"),
-        constant("row_slot"),
+        constants["row_vertex"],
+        constants["row_slot"],
         kinds,
         vertex_normals,
         slot_normals,
@@ -140,18 +134,18 @@ def enqueue_corner_normals(
     )
     n_listed = len(topology.overflow_vertices)
     if n_listed:
-        loop = _kernel(queue.context, "corner_normals_loop", weighting, rule, packed, faces_reordered)
+        corner_links = (constants["corner_links"],) if rule == "fan" else ()
         event = buffers.launch(
-            loop,
+            kernel("corner_normals_loop"),
             queue,
             n_listed,
             internal,
-            constant("internal_faces"),
-            constant("csr_offsets"),
-            constant("csr_corners"),
-            constant("corner_links") if rule == "fan" else constant("csr_offsets"),
-            constant("face_order"),
-            constant("overflow_vertices"),
+            constants["internal_faces"],
+            constants["csr_offsets"],
+            constants["csr_corners"],
+            *corner_links,
+            constants["face_order"],
+            constants["overflow_vertices"],
             normals,
             threshold(crease_angle),
             np.int32(n_listed),
@@ -179,26 +173,28 @@ def corner_normals(
     crease_angle : degrees in [0, 180]
     weighting : one of WEIGHTINGS
     rule : "cone" or "fan"
-    out : (F, 3, 3) float32 C-contiguous array to write into, validated
+    out : (F, 3, 3) float32 C-contiguous array to write into, validated; or None
 
     Returns
     -------
     (F, 3, 3) float32, caller face order: unit rows, or (0, 0, 0) where the sum is zero
     """
     n_faces = topology.n_faces
+    result = np.empty((n_faces, 3, 3), np.float32) if out is None else out
     if n_faces == 0:
-        return np.zeros((0, 3, 3), np.float32) if out is None else out
-    device_topology = DeviceTopology.of(topology, queue.context)
-    with device_topology.lock:
-        positions = buffers.upload(queue, vertices)
-        result = buffers.HostResult(queue, (n_faces, 3, 3), out=out)
+        return result
+    workspace = shared_workspace(topology, queue.context)
+    with workspace.lock:
+        positions, uploaded = buffers.upload(queue, vertices)
+        output = buffers.HostOutput(queue, result)
         events = enqueue_corner_normals(
             queue,
-            device_topology,
+            workspace,
             positions,
-            result.buffer,
+            output.buffer,
             crease_angle=crease_angle,
             weighting=weighting,
             rule=rule,
+            wait_for=uploaded,
         )
-        return result.fetch(events)
+        return output.fetch(events)

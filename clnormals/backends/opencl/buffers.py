@@ -1,0 +1,186 @@
+"""Device buffers and launches: uploads, host results, scratch poisoning, and
+the one way a kernel is launched.
+
+On a device that shares host memory (PoCL, integrated GPUs) host arrays are
+wrapped with USE_HOST_PTR instead of copied; measured on PoCL here, mapping
+such a buffer costs ~0.1 ms at any size while copying 27 MB costs ~2-3 ms.
+The one-shot calls and NormalsPipeline use the same two helpers for that:
+``upload`` for positions in and ``HostOutput`` for results out.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+
+import numpy as np
+import pyopencl as cl
+
+POISON = os.environ.get("CLNORMALS_POISON", "") == "1"
+"""When true, every output and scratch buffer is filled with NaN bits before
+a kernel writes it, so that an element a kernel fails to write shows up as
+NaN in the result.  Tests turn it on; it costs a fill per buffer."""
+
+_NAN_BITS = np.array([0x7FC00000], dtype=np.uint32)  # a quiet float32 NaN; as int, -4194304 (-1 as a pair)
+
+LOCAL_SIZE = 64
+"""Work-items per group: a multiple of every GPU's SIMD width (32 or 64);
+on PoCL it measured 1.5-2x faster than letting the driver choose (None).
+The kernels work with any local size; this is only the host's choice."""
+
+launch_lock = threading.Lock()
+"""Kernel objects are shared by every caller: setting a kernel's arguments
+and enqueueing it must not interleave with another thread's (``launch``)."""
+
+
+def local_size_limit(kernel: cl.Kernel, device: cl.Device) -> int:
+    """The largest work-group size ``kernel`` may run with on ``device``."""
+    return min(
+        kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, device), device.max_work_group_size
+    )
+
+
+def fitting_local_size(kernel: cl.Kernel, device: cl.Device, preferred: int = LOCAL_SIZE) -> int:
+    """The largest power of two <= ``preferred`` within the kernel's and the
+    device's work-group limits (and the device's first-dimension limit)."""
+    limit = min(local_size_limit(kernel, device), device.max_work_item_sizes[0])
+    size = preferred
+    while size > 1 and size > limit:
+        size //= 2
+    return size
+
+
+def global_size(n: int, local: int) -> tuple[int]:
+    """n work-items rounded up to a whole number of groups of ``local`` (at
+    least one group; kernels bounds-check their id)."""
+    return (max(1, -(-n // local)) * local,)
+
+
+def launch(
+    kernel: cl.Kernel,
+    queue: cl.CommandQueue,
+    size,
+    *args,
+    local_size: tuple[int, ...] | None = None,
+    wait_for=None,
+) -> cl.Event:
+    """Set ``kernel``'s arguments and enqueue it, under ``launch_lock``.
+
+    size : int n, for n work-items in one dimension, padded to a whole number
+        of groups of ``fitting_local_size`` (kernels bounds-check their id);
+        or a tuple, the exact global size, with ``local_size`` given
+    local_size : with a tuple ``size``: the group shape; checked against the
+        kernel's and the device's limits (ValueError if it exceeds them)
+    """
+    device = queue.device
+    if isinstance(size, (int, np.integer)):
+        local = fitting_local_size(kernel, device)
+        padded, local_size = global_size(int(size), local), (local,)
+    else:
+        padded = tuple(int(n) for n in size)
+        if local_size is None or len(local_size) != len(padded):
+            raise ValueError(f"a global size of {len(padded)} dimensions needs a local size as long")
+        if math.prod(local_size) > local_size_limit(kernel, device) or any(
+            group > limit for group, limit in zip(local_size, device.max_work_item_sizes, strict=False)
+        ):
+            raise ValueError(f"local size {local_size} exceeds the limits of {kernel.function_name} on {device.name}")
+        if any(n % group for n, group in zip(padded, local_size, strict=True)):
+            raise ValueError(f"global size {padded} is not a multiple of the local size {local_size}")
+    with launch_lock:
+        kernel.set_args(*args)
+        return cl.enqueue_nd_range_kernel(queue, kernel, padded, local_size, wait_for=wait_for)
+
+
+def completed(event: cl.Event) -> bool:
+    """Whether ``event`` has completed (does not wait)."""
+    return event.command_execution_status == cl.command_execution_status.COMPLETE
+
+
+def shares_host_memory(device: cl.Device) -> bool:
+    return bool(device.host_unified_memory)
+
+
+def constant(context: cl.Context, array: np.ndarray) -> cl.Buffer:
+    """A read-only device copy of ``array`` (at least 16 bytes, so empty
+    arrays still give a valid buffer)."""
+    flags = cl.mem_flags.READ_ONLY
+    if array.nbytes == 0:
+        return cl.Buffer(context, flags, 16)
+    return cl.Buffer(context, flags | cl.mem_flags.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(array))
+
+
+def poison(queue: cl.CommandQueue, buffer: cl.Buffer, nbytes: int, pattern: np.ndarray = _NAN_BITS) -> None:
+    """With POISON on, fill the first ``nbytes`` of ``buffer`` with NaN bits
+    (or ``pattern``) before a kernel writes them."""
+    if POISON and nbytes:
+        cl.enqueue_fill_buffer(queue, buffer, pattern, 0, nbytes)
+
+
+def upload(queue: cl.CommandQueue, array: np.ndarray, device_buffer: cl.Buffer | None = None):
+    """A read-only device buffer holding ``array`` (C-contiguous, non-empty),
+    and the events a kernel reading it must wait for.
+
+    Zero-copy where the device shares host memory: then ``array`` must stay
+    alive and unchanged until the kernels reading it have finished.
+    Elsewhere a non-blocking copy into ``device_buffer`` (or a new buffer).
+    Returns ``(buffer, events)``."""
+    context = queue.context
+    if shares_host_memory(queue.device):
+        return cl.Buffer(context, cl.mem_flags.READ_ONLY | cl.mem_flags.USE_HOST_PTR, hostbuf=array), None
+    if device_buffer is None:
+        device_buffer = cl.Buffer(context, cl.mem_flags.READ_ONLY, array.nbytes)
+    return device_buffer, [cl.enqueue_copy(queue, device_buffer, array, is_blocking=False)]
+
+
+class HostOutput:
+    """A host array and the device buffer kernels write it through.
+
+    On a device that shares host memory the kernels write the array itself,
+    and a map after them makes it visible; elsewhere the result is copied
+    back.  ``finish`` does that without waiting (the pipeline), ``fetch``
+    waits (a one-shot call: a pipeline of depth one).  Not poisoned here:
+    the enqueue function that writes a buffer poisons it.
+    """
+
+    def __init__(self, queue: cl.CommandQueue, array: np.ndarray):
+        """``array``: C-contiguous, every element written by the kernels."""
+        self.queue = queue
+        self.array = array
+        self.zero_copy = shares_host_memory(queue.device)
+        flags = cl.mem_flags.READ_WRITE  # some kernels finish rows in a second pass
+        if self.zero_copy:
+            self.buffer = cl.Buffer(queue.context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=array)
+        else:
+            self.buffer = cl.Buffer(queue.context, flags, max(array.nbytes, 16))
+
+    def finish(self, events) -> tuple[cl.Event, callable]:
+        """Enqueue, after ``events``, what makes the result visible in the
+        host array.  Returns ``(event, publish)``: once ``event`` is complete,
+        ``publish()`` (once) completes the hand-over and the array is final."""
+        queue, array = self.queue, self.array
+        if not self.zero_copy:
+            return cl.enqueue_copy(queue, array, self.buffer, wait_for=events, is_blocking=False), _nothing
+        mapped, event = cl.enqueue_map_buffer(
+            queue, self.buffer, cl.map_flags.READ, 0, array.shape, array.dtype, wait_for=events, is_blocking=False
+        )
+
+        def publish() -> None:
+            if mapped.__array_interface__["data"][0] != array.__array_interface__["data"][0]:
+                array[...] = mapped  # a driver that maps through a copy
+            mapped.base.release(queue)
+
+        return event, publish
+
+    def fetch(self, events) -> np.ndarray:
+        """Wait for ``events`` and the hand-over; return the host array."""
+        event, publish = self.finish(events)
+        event.wait()
+        publish()
+        if self.zero_copy:
+            self.queue.finish()  # the unmap too, before the caller may drop the buffer's memory
+        return self.array
+
+
+def _nothing() -> None:
+    pass

@@ -1,0 +1,143 @@
+"""Device state of a Topology, owned by the OpenCL backend.
+
+* ``TopologyConstants``: the Topology's arrays on one context, uploaded once
+  each on first use and shared by every caller.  Kept in a cache of this
+  module keyed weakly on the Topology (a Topology knows nothing of devices;
+  its entries go when it does).
+* ``Workspace``: one caller's scratch buffers on those constants, with the
+  lock that serialises that caller's use of them.  One-shot calls share one
+  workspace per (topology, context); each NormalsPipeline has its own, so
+  frames in flight never wait on (or clobber) another caller's call.
+"""
+
+from __future__ import annotations
+
+import threading
+import weakref
+
+import numpy as np
+import pyopencl as cl
+
+from ...topology import Topology
+from . import buffers
+from .programs import kernels
+
+
+class TopologyConstants:
+    """The read-only device buffers of one Topology on one context (use ``constants_of``)."""
+
+    def __init__(self, topology: Topology, context: cl.Context):
+        self.topology = topology
+        self.context = context
+        self._buffers: dict[str, cl.Buffer] = {}
+        self._lock = threading.Lock()
+
+    def __getitem__(self, name: str) -> cl.Buffer:
+        """The topology array ``name`` (e.g. "order", "slots"), uploaded on first use."""
+        with self._lock:
+            buffer = self._buffers.get(name)
+            if buffer is None:
+                buffer = buffers.constant(self.context, getattr(self.topology, name))
+                self._buffers[name] = buffer
+            return buffer
+
+
+class _Entry:
+    """A Topology's constants and shared one-shot workspace on each context."""
+
+    def __init__(self):
+        self.constants: dict[cl.Context, TopologyConstants] = {}
+        self.workspaces: dict[cl.Context, Workspace] = {}
+
+
+_cache: weakref.WeakKeyDictionary[Topology, _Entry] = weakref.WeakKeyDictionary()
+_cache_lock = threading.Lock()
+
+
+def _entry(topology: Topology) -> _Entry:
+    with _cache_lock:
+        entry = _cache.get(topology)
+        if entry is None:
+            entry = _cache[topology] = _Entry()
+        return entry
+
+
+def constants_of(topology: Topology, context: cl.Context) -> TopologyConstants:
+    """The TopologyConstants of ``topology`` on ``context``, made once."""
+    entry = _entry(topology)
+    with _cache_lock:
+        found = entry.constants.get(context)
+        if found is None:
+            found = entry.constants[context] = TopologyConstants(topology, context)
+        return found
+
+
+def shared_workspace(topology: Topology, context: cl.Context) -> Workspace:
+    """The workspace that one-shot calls on ``topology`` and ``context`` share."""
+    constants = constants_of(topology, context)
+    entry = _entry(topology)
+    with _cache_lock:
+        found = entry.workspaces.get(context)
+        if found is None:
+            found = entry.workspaces[context] = Workspace(constants)
+        return found
+
+
+class Workspace:
+    """Scratch buffers for computing on one Topology's constants.
+
+    Hold ``lock`` from enqueueing the kernels until they complete: scratch
+    buffers are reused by the next call."""
+
+    def __init__(self, constants: TopologyConstants):
+        self.constants = constants
+        self.topology = constants.topology
+        self.context = constants.context
+        self.reordered = self.topology.is_reordered
+        self.lock = threading.Lock()
+        self._scratch: dict[str, cl.Buffer] = {}
+
+    def scratch(self, name: str, nbytes: int) -> cl.Buffer:
+        """A read-write buffer of at least ``nbytes``, kept for reuse."""
+        buffer = self._scratch.get(name)
+        if buffer is None or buffer.size < nbytes:
+            buffer = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(nbytes, 16))
+            self._scratch[name] = buffer
+        return buffer
+
+    def to_internal(self, queue: cl.CommandQueue, positions: cl.Buffer, wait_for=None):
+        """Positions in the internal order: ``(buffer, packed, wait_for)``.
+
+        Without reordering that is ``positions`` itself (packed (V * 3)
+        floats); otherwise a float4 scratch copy made by gather_positions."""
+        if not self.reordered:
+            return positions, True, wait_for
+        n = self.topology.n_vertices
+        internal = self.scratch("internal_positions", 16 * n)
+        buffers.poison(queue, internal, 16 * n)
+        kernel = kernels(self.context, "gather_positions.cl")["gather_positions"]
+        event = buffers.launch(
+            kernel, queue, n, positions, self.constants["order"], internal, np.int32(n), wait_for=wait_for
+        )
+        return internal, False, [event]
+
+    def internal_output(self, queue: cl.CommandQueue, output: cl.Buffer, row_bytes: int) -> cl.Buffer:
+        """Where kernels write per-vertex rows: ``output`` itself, or a
+        scratch buffer that ``from_internal`` copies back to it."""
+        if not self.reordered:
+            return output
+        n = self.topology.n_vertices
+        internal = self.scratch("internal_output", row_bytes * n)
+        buffers.poison(queue, internal, row_bytes * n)
+        return internal
+
+    def from_internal(self, queue: cl.CommandQueue, internal: cl.Buffer, output: cl.Buffer, wait_for) -> list:
+        """Copy (V * 3) float rows from the internal order to the caller's."""
+        if not self.reordered:
+            return wait_for
+        n = self.topology.n_vertices
+        kernel = kernels(self.context, "restore_order.cl")["restore_order"]
+        event = buffers.launch(
+            kernel, queue, n, internal, self.constants["rank"], output, np.int32(n), wait_for=wait_for
+        )
+        return [event]

@@ -1,0 +1,147 @@
+"""OpenCL frames for NormalsPipeline: two slots used in turn, so that one
+frame's upload and the host's next frame overlap the previous kernels.
+
+A frame's positions are copied into its slot's staging array (on a device
+that shares host memory, PoCL, the kernels read that array in place;
+elsewhere a non-blocking upload follows), its kernels are enqueued, and its
+result is handed back through ``buffers.HostOutput`` (on a shared-memory
+device the kernels write the caller's array in place and a non-blocking map
+makes it visible).  Nothing waits except a frame that reuses a slot, which
+waits for the frame two before it, and ``result()``, which waits for its own
+frame only.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+import pyopencl.array as cl_array
+
+from ... import validate
+from ...grid import Grid
+from ...topology import Topology
+from . import buffers
+from .context import default_queue
+from .corner_normals import enqueue_corner_normals
+from .device_topology import Workspace, constants_of
+from .grid_normals import enqueue_grid_normals
+from .vertex_normals import enqueue_vertex_normals
+
+
+class _Slot:
+    """Staging positions and their device buffer, used by every other frame."""
+
+    def __init__(self, queue: cl.CommandQueue, frame_shape: tuple[int, ...], zero_copy: bool):
+        self.staging = np.empty(frame_shape, np.float32)
+        flags = cl.mem_flags.READ_ONLY
+        if zero_copy:
+            self.positions = cl.Buffer(queue.context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=self.staging)
+        else:
+            self.positions = cl.Buffer(queue.context, flags, self.staging.nbytes)
+        self.busy: list[cl.Event] = []  # the last frame's commands that read this slot
+        # that frame's host memory and buffers (the caller's positions with
+        # copy=False, the result array the kernels write in place): kept alive
+        # here until those commands finish, even if the caller drops its
+        # PendingNormals, so the device never touches freed memory
+        self.hold: tuple = ()
+
+
+class Frames:
+    """The OpenCL side of one NormalsPipeline (see clnormals.pipeline).
+
+    Parameters
+    ----------
+    topology : Topology or Grid
+    frame_shape, shape : a frame's and a result's shape
+    options : weighting, crease_angle (None: vertex normals), rule; validated
+    queue : in-order pyopencl.CommandQueue, or None for the default one
+    """
+
+    def __init__(self, topology: Topology | Grid, frame_shape, shape, *, weighting, crease_angle, rule, queue):
+        self.queue = queue if queue is not None else default_queue()
+        if self.queue.properties & cl.command_queue_properties.OUT_OF_ORDER_EXEC_MODE_ENABLE:
+            raise ValueError("queue must be in-order: the pipeline orders its frames by the queue")
+        self.topology, self.frame_shape, self.shape = topology, frame_shape, shape
+        self.weighting, self.crease_angle, self.rule = weighting, crease_angle, rule
+        self.heights = isinstance(topology, Grid) and topology.spacing is not None
+        # the topology's constants are shared with every other caller; the
+        # workspace (scratch) is this pipeline's own
+        self.workspace = None if isinstance(topology, Grid) else Workspace(constants_of(topology, self.queue.context))
+        self.zero_copy = buffers.shares_host_memory(self.queue.device)
+        staging_shape = frame_shape if topology.n_vertices else (1, 3)
+        self.slots = [_Slot(self.queue, staging_shape, self.zero_copy) for _ in range(2)]
+        self.next = 0
+
+    def submit(self, vertices, target, copy: bool):
+        """Enqueue one frame (see NormalsPipeline.submit); returns
+        ``(event, value, finish)`` for its PendingNormals."""
+        device_input = isinstance(vertices, cl_array.Array)
+        if device_input:
+            frame = self._check_device_frame(vertices)
+        else:
+            frame = validate.host_frame(vertices, self.frame_shape, copy)
+        slot = self.slots[self.next]
+        if slot.busy:
+            cl.wait_for_events(slot.busy)  # the frame two back has finished with this slot
+        queue = self.queue
+        positions, reads, keep = slot.positions, None, None
+        if device_input:
+            reads = [cl.enqueue_copy(queue, slot.positions, frame.data, wait_for=frame.events)]
+        elif copy:
+            np.copyto(slot.staging, frame, casting="same_kind")
+            validate.frame_values(slot.staging, self.heights)  # finite and in range, after rounding to float32
+            if not self.zero_copy:  # else the slot's buffer already wraps its staging array
+                positions, reads = buffers.upload(queue, slot.staging, slot.positions)
+        else:
+            validate.frame_values(frame, self.heights)
+            keep = frame  # held by the slot until this frame's commands finish
+            # on a shared-memory device a buffer over the caller's array (~30 us, no pass over the data)
+            positions, reads = buffers.upload(queue, frame, slot.positions)
+        normals, value, finish = self._result(target)
+        event, finish = finish(self._enqueue(positions, normals, reads))
+        slot.busy, slot.hold = [event], (keep, positions, normals, value)
+        self.next = 1 - self.next
+        return event, value, finish
+
+    def wait(self) -> None:
+        """Wait for every frame in flight."""
+        for slot in self.slots:
+            if slot.busy:
+                cl.wait_for_events(slot.busy)
+
+    def close(self) -> None:
+        self.wait()
+        self.queue.finish()
+        self.slots = []
+        self.workspace = None
+
+    def _enqueue(self, positions: cl.Buffer, normals: cl.Buffer, wait_for) -> list[cl.Event]:
+        queue, options = self.queue, {"weighting": self.weighting, "wait_for": wait_for}
+        if isinstance(self.topology, Grid):
+            return enqueue_grid_normals(queue, self.topology, positions, normals, **options)
+        if self.crease_angle is None:
+            return enqueue_vertex_normals(queue, self.workspace, positions, normals, method="fused", **options)
+        return enqueue_corner_normals(
+            queue, self.workspace, positions, normals, crease_angle=self.crease_angle, rule=self.rule, **options
+        )
+
+    def _check_device_frame(self, vertices: cl_array.Array) -> cl_array.Array:
+        if vertices.dtype != np.float32:
+            raise TypeError(f"a device frame must have dtype float32; found {vertices.dtype}")
+        if vertices.shape != self.frame_shape:
+            raise ValueError(f"vertices must have shape {self.frame_shape}; found {vertices.shape}")
+        if not vertices.flags.c_contiguous or vertices.offset != 0:
+            raise ValueError("a device frame must be C-contiguous, with offset 0")
+        if vertices.context != self.queue.context:
+            raise ValueError("a device frame must live in the pipeline's context")
+        return vertices
+
+    def _result(self, target):
+        """(device buffer the kernels write, the value result() returns,
+        finish(events) -> (event, publish or None))."""
+        if isinstance(target, str) and target == "device":
+            array = cl_array.empty(self.queue, self.shape, np.float32)
+            return array.data, array, lambda events: (events[-1], None)
+        host = np.empty(self.shape, np.float32) if isinstance(target, str) else target
+        output = buffers.HostOutput(self.queue, host)
+        return output.buffer, host, output.finish

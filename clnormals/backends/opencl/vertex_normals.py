@@ -1,0 +1,147 @@
+"""OpenCL: smooth vertex normals, fused or face kernel + CSR gather
+(kernels/vertex_normals.cl, kernels/face_normals.cl)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from ...topology import SLOTS, Topology
+from ...validate import WEIGHTINGS
+from . import buffers
+from .device_topology import Workspace, shared_workspace
+from .face_normals import enqueue_face_normals
+from .programs import kernels
+
+
+def _kernel(context: cl.Context, name: str, weighting: str, packed_positions: bool) -> cl.Kernel:
+    return kernels(
+        context,
+        "vertex_normals.cl",
+        CLN_WEIGHTING=WEIGHTINGS.index(weighting),
+        CLN_SLOTS=SLOTS,
+        CLN_PACKED_POSITIONS=int(packed_positions),
+    )[name]
+
+
+def enqueue_vertex_normals(
+    queue: cl.CommandQueue,
+    workspace: Workspace,
+    positions: cl.Buffer,
+    normals: cl.Buffer,
+    *,
+    weighting: str,
+    method: str,
+    wait_for=None,
+) -> list[cl.Event]:
+    """Enqueue the kernels that turn ``positions`` into ``normals``.
+
+    positions : (V * 3) float32 packed, caller order (device buffer)
+    normals : (V * 3) float32 packed, caller order (device buffer, output)
+    method : "fused" (one kernel over per-vertex face pairs) or "gather"
+        (the face kernel, then a CSR gather)
+    Returns the events to wait for.  The caller holds ``workspace.lock``
+    until they complete.
+    """
+    topology = workspace.topology
+    n_vertices, n_faces = topology.n_vertices, topology.n_faces
+    constants = workspace.constants
+    internal, packed, wait = workspace.to_internal(queue, positions, wait_for)
+    buffers.poison(queue, normals, 12 * n_vertices)
+    internal_normals = workspace.internal_output(queue, normals, 12)  # poisoned too when separate
+    if method == "fused":
+        event = buffers.launch(
+            _kernel(queue.context, "vertex_normals_fused", weighting, packed),
+            queue,
+            n_vertices,
+            internal,
+            constants["slots"],
+            constants["overflow_offsets"],
+            internal_normals,
+            np.int32(n_vertices),
+            wait_for=wait,
+        )
+        n_overflow_vertices = len(topology.overflow_vertices)
+        if n_overflow_vertices:
+            event = buffers.launch(
+                _kernel(queue.context, "vertex_normals_overflow", weighting, packed),
+                queue,
+                n_overflow_vertices,
+                internal,
+                constants["overflow_vertices"],
+                constants["overflow_offsets"],
+                constants["overflow"],
+                internal_normals,
+                np.int32(n_overflow_vertices),
+                wait_for=[event],
+            )
+    elif method == "gather":
+        face_normals = workspace.scratch("face_normals", 12 * n_faces)
+        face_areas = workspace.scratch("face_areas", 4 * n_faces)
+        corner_weights = workspace.scratch("corner_weights", 12 * n_faces)
+        event = enqueue_face_normals(
+            queue,
+            internal,
+            constants["internal_faces"],
+            n_faces,
+            face_normals,
+            face_areas,
+            corner_weights,
+            weighting=weighting,
+            packed_positions=packed,
+            wait_for=wait,
+        )
+        event = buffers.launch(
+            _kernel(queue.context, "vertex_normals_gather", weighting, packed),
+            queue,
+            n_vertices,
+            face_normals,
+            face_areas,
+            corner_weights,
+            constants["csr_offsets"],
+            constants["csr_corners"],
+            internal_normals,
+            np.int32(n_vertices),
+            wait_for=[event],
+        )
+    else:
+        raise ValueError(f"method must be 'fused' or 'gather'; found {method!r}")
+    return workspace.from_internal(queue, internal_normals, normals, [event])
+
+
+def vertex_normals(
+    vertices: np.ndarray,
+    topology: Topology,
+    weighting: str,
+    *,
+    method: str,
+    queue: cl.CommandQueue,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """Smooth vertex normals on OpenCL.
+
+    Parameters
+    ----------
+    vertices : (V, 3) float32, validated, V == topology.n_vertices
+    topology : Topology
+    weighting : one of WEIGHTINGS
+    method : "fused" or "gather" ("auto" means "fused")
+    out : (V, 3) float32 C-contiguous array to write, validated; or None
+
+    Returns
+    -------
+    (V, 3) float32, caller order: unit rows, or (0, 0, 0) where no face contributes
+    """
+    n_vertices = topology.n_vertices
+    result = np.empty((n_vertices, 3), np.float32) if out is None else out
+    if n_vertices == 0:
+        return result
+    method = "fused" if method == "auto" else method
+    workspace = shared_workspace(topology, queue.context)
+    with workspace.lock:
+        positions, uploaded = buffers.upload(queue, vertices)
+        output = buffers.HostOutput(queue, result)
+        events = enqueue_vertex_normals(
+            queue, workspace, positions, output.buffer, weighting=weighting, method=method, wait_for=uploaded
+        )
+        return output.fetch(events)
