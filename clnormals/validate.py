@@ -44,11 +44,13 @@ coordinate differences in float32 (max 3.4e38): with edges up to 2**30.8,
 def choice(value, name: str, options: tuple) -> str | None:
     """Return ``value`` if it is one of ``options``; else TypeError for a
     value that is not a str (nor an allowed None), ValueError for another str."""
-    if value in options and (value is None or isinstance(value, str)):
-        return value
+    if value is None and None in options:
+        return None
     if not isinstance(value, str):
         raise TypeError(f"{name} must be a str, one of {options}; found {type(value).__name__}")
-    raise ValueError(f"{name} must be one of {options}; found {value!r}")
+    if value not in options:
+        raise ValueError(f"{name} must be one of {options}; found {value!r}")
+    return value
 
 
 def weighting(value: str) -> str:

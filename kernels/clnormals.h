@@ -140,6 +140,14 @@ CLN_INLINE void cln_stable_cross(float ax, float ay, float az, float bx, float b
 }
 
 #ifdef CLN_WEIGHTING /* the weighting helpers: only kernels that weight corners define it */
+/* A kernel parameter that only the weightings with per-corner weights
+ * (angle, max) have: the others take no weights buffer at all. */
+#if CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX
+#define CLN_CORNER_WEIGHTS_PARAMETER(declaration) declaration,
+#else
+#define CLN_CORNER_WEIGHTS_PARAMETER(declaration)
+#endif
+
 /* The weight of a corner as two factors, w n_f = (c * first) * second,
  * ordered so that no factor overflows (c * first has magnitude <= 1 for
  * every weighting but area).  c = a x b for the corner's edges

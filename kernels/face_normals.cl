@@ -10,8 +10,8 @@
  * outputs  normals         (F * 3) float: c / |c|, c = (p1 - p0) x (p2 - p0);
  *                          (0, 0, 0) for a zero-area face
  *          areas           (F,) float: |c| / 2
- *          corner_weights  (F * 3) float, written only for the angle and max
- *                          weightings (angle theta_k, or sin theta_k /
+ *          corner_weights  (F * 3) float, a parameter of the angle and max
+ *                          weightings only (angle theta_k, or sin theta_k /
  *                          (|a| |b|)); 0 at every corner of a zero-area face
  */
 #ifndef CLN_WEIGHTING
@@ -26,7 +26,7 @@ __kernel void face_normals(CLN_POSITIONS positions,
                            // outputs
                            __global float *normals,
                            __global float *areas,
-                           __global float *corner_weights,
+                           CLN_CORNER_WEIGHTS_PARAMETER(__global float *corner_weights)
                            const int n_faces)
 {
     int f = get_global_id(0);

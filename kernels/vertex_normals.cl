@@ -27,14 +27,15 @@
  * One work-item per internal vertex v (global size may exceed n_vertices).
  * inputs   face_normals    (F * 3) float, from face_normals
  *          face_areas      (F,) float, from face_normals (area weighting)
- *          corner_weights  (F * 3) float, from face_normals (angle, max)
+ *          corner_weights  (F * 3) float, from face_normals (a parameter of
+ *                          the angle and max weightings only)
  *          offsets         (V + 1,) int, CSR row starts, offsets[V] = 3F
  *          corners         (3F,) int, f * 3 + k for each corner at v
  * outputs  normals         (V * 3) float, internal order
  */
 __kernel void vertex_normals_gather(__global const float *face_normals,
                                     __global const float *face_areas,
-                                    __global const float *corner_weights,
+                                    CLN_CORNER_WEIGHTS_PARAMETER(__global const float *corner_weights)
                                     __global const int *offsets,
                                     __global const int *corners,
                                     // outputs

@@ -18,7 +18,7 @@ def enqueue_face_normals(
     n_faces: int,
     normals: cl.Buffer,
     areas: cl.Buffer,
-    corner_weights: cl.Buffer,
+    corner_weights: cl.Buffer | None,
     *,
     weighting: str,
     packed_positions: bool,
@@ -28,7 +28,7 @@ def enqueue_face_normals(
 
     positions: (V * 3) float packed if ``packed_positions`` else (V,) float4;
     faces: (F * 3) int32; outputs normals (F * 3) float32, areas (F,) float32,
-    corner_weights (F * 3) float32 (written for "angle" and "max" only).
+    corner_weights (F * 3) float32 for "angle" and "max" (None for the others).
     """
     kernel = kernels(
         queue.context,
@@ -38,11 +38,18 @@ def enqueue_face_normals(
     )["face_normals"]
     buffers.poison(queue, normals, 12 * n_faces)
     buffers.poison(queue, areas, 4 * n_faces)
-    if weighting in ("angle", "max"):  # otherwise corner_weights may be a placeholder
-        buffers.poison(queue, corner_weights, 12 * n_faces)
+    weights = corner_weight_arguments(weighting, corner_weights)
+    for buffer in weights:
+        buffers.poison(queue, buffer, 12 * n_faces)
     return buffers.launch(
-        kernel, queue, n_faces, positions, faces, normals, areas, corner_weights, np.int32(n_faces), wait_for=wait_for
+        kernel, queue, n_faces, positions, faces, normals, areas, *weights, np.int32(n_faces), wait_for=wait_for
     )
+
+
+def corner_weight_arguments(weighting: str, corner_weights: cl.Buffer | None) -> tuple[cl.Buffer, ...]:
+    """The corner-weights kernel argument: present for the weightings with
+    per-corner weights only (CLN_CORNER_WEIGHTS_PARAMETER in clnormals.h)."""
+    return (corner_weights,) if weighting in ("angle", "max") else ()
 
 
 def face_normals(
@@ -76,7 +83,6 @@ def face_normals(
     faces, faces_uploaded = buffers.upload(queue, topology.faces)
     normal_output = buffers.HostOutput(queue, normals)
     area_output = buffers.HostOutput(queue, areas)
-    unused_weights = cl.Buffer(queue.context, cl.mem_flags.WRITE_ONLY, 16)  # written for "angle" and "max" only
     event = enqueue_face_normals(
         queue,
         positions,
@@ -84,7 +90,7 @@ def face_normals(
         n_faces,
         normal_output.buffer,
         area_output.buffer,
-        unused_weights,
+        None,
         weighting="area",
         packed_positions=True,
         wait_for=(uploaded or []) + (faces_uploaded or []) or None,

@@ -10,7 +10,7 @@ from ...topology import SLOTS, Topology
 from ...validate import WEIGHTINGS
 from . import buffers
 from .device_topology import Workspace, shared_workspace
-from .face_normals import enqueue_face_normals
+from .face_normals import corner_weight_arguments, enqueue_face_normals
 from .programs import kernels
 
 
@@ -78,7 +78,8 @@ def enqueue_vertex_normals(
     elif method == "gather":
         face_normals = workspace.scratch("face_normals", 12 * n_faces)
         face_areas = workspace.scratch("face_areas", 4 * n_faces)
-        corner_weights = workspace.scratch("corner_weights", 12 * n_faces)
+        weighted = weighting in ("angle", "max")
+        corner_weights = workspace.scratch("corner_weights", 12 * n_faces) if weighted else None
         event = enqueue_face_normals(
             queue,
             internal,
@@ -97,7 +98,7 @@ def enqueue_vertex_normals(
             n_vertices,
             face_normals,
             face_areas,
-            corner_weights,
+            *corner_weight_arguments(weighting, corner_weights),
             constants["csr_offsets"],
             constants["csr_corners"],
             internal_normals,
