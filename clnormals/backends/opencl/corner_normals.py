@@ -15,7 +15,7 @@ import pyopencl as cl
 from ...topology import SLOTS, Topology
 from ...validate import WEIGHTINGS
 from . import buffers
-from .device_topology import Workspace, shared_workspace
+from .device_topology import Workspace, compute_once
 from .programs import kernels
 
 
@@ -183,18 +183,9 @@ def corner_normals(
     result = np.empty((n_faces, 3, 3), np.float32) if out is None else out
     if n_faces == 0:
         return result
-    workspace = shared_workspace(topology, queue.context)
-    with workspace.lock:
-        positions, uploaded = buffers.upload(queue, vertices)
-        output = buffers.HostOutput(queue, result)
-        events = enqueue_corner_normals(
-            queue,
-            workspace,
-            positions,
-            output.buffer,
-            crease_angle=crease_angle,
-            weighting=weighting,
-            rule=rule,
-            wait_for=uploaded,
-        )
-        return output.fetch(events)
+
+    def enqueue(workspace, positions, normals, wait_for):
+        options = {"crease_angle": crease_angle, "weighting": weighting, "rule": rule, "wait_for": wait_for}
+        return enqueue_corner_normals(queue, workspace, positions, normals, **options)
+
+    return compute_once(queue, topology, vertices, result, enqueue)

@@ -83,6 +83,18 @@ def shared_workspace(topology: Topology, context: cl.Context) -> Workspace:
         return found
 
 
+def compute_once(queue: cl.CommandQueue, topology: Topology, vertices: np.ndarray, result: np.ndarray, enqueue):
+    """A one-shot call, as a pipeline of depth one: upload ``vertices``, run
+    ``enqueue(workspace, positions, output_buffer, wait_for) -> events`` in
+    the topology's shared workspace, and wait for ``result`` (the host
+    array the kernels write, returned)."""
+    workspace = shared_workspace(topology, queue.context)
+    with workspace.lock:
+        positions, uploaded = buffers.upload(queue, vertices)
+        output = buffers.HostOutput(queue, result)
+        return output.fetch(enqueue(workspace, positions, output.buffer, uploaded))
+
+
 class Workspace:
     """Scratch buffers for computing on one Topology's constants.
 

@@ -9,7 +9,7 @@ import pyopencl as cl
 from ...topology import SLOTS, Topology
 from ...validate import WEIGHTINGS
 from . import buffers
-from .device_topology import Workspace, shared_workspace
+from .device_topology import Workspace, compute_once
 from .face_normals import corner_weight_arguments, enqueue_face_normals
 from .programs import kernels
 
@@ -138,11 +138,10 @@ def vertex_normals(
     if n_vertices == 0:
         return result
     method = "fused" if method == "auto" else method
-    workspace = shared_workspace(topology, queue.context)
-    with workspace.lock:
-        positions, uploaded = buffers.upload(queue, vertices)
-        output = buffers.HostOutput(queue, result)
-        events = enqueue_vertex_normals(
-            queue, workspace, positions, output.buffer, weighting=weighting, method=method, wait_for=uploaded
+
+    def enqueue(workspace, positions, normals, wait_for):
+        return enqueue_vertex_normals(
+            queue, workspace, positions, normals, weighting=weighting, method=method, wait_for=wait_for
         )
-        return output.fetch(events)
+
+    return compute_once(queue, topology, vertices, result, enqueue)
