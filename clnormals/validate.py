@@ -1,10 +1,13 @@
-"""The one place where user arguments are checked and coerced.
+"""Where user arguments are checked and coerced.
 
 Every public function validates its arguments here once; the backends then
-trust what they are given.  Failures raise ``TypeError`` for a wrong kind of
-object or dtype and ``ValueError`` for a wrong shape or value, with a message
-that names the argument, what was expected and what was found.  The option
-lists below are the only copies: the command's ``choices=`` use them too.
+trust what they are given.  What stays beside its function is only what
+relates that function's own arguments to each other (corner normals of the
+faces' shape) or parses them (an implicit expression's parameters:
+clnormals.implicit).  Failures raise ``TypeError`` for a wrong kind of
+object or dtype and ``ValueError`` for a wrong shape or value, with a
+message that names the argument, what was expected and what was found.  The
+option lists below are the only copies: the command's ``choices=`` use them.
 """
 
 from __future__ import annotations
