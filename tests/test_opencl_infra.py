@@ -134,3 +134,20 @@ def test_read_only_and_non_contiguous_inputs(queue):
     strided = np.asfortranarray(vertices.astype(np.float64))
     assert np.abs(clnormals.vertex_normals(strided, faces, queue=queue) - expected).max() == 0
     assert np.array_equal(vertices, frozen)  # inputs are never modified
+
+
+def test_constants_wrap_frozen_topology_arrays_on_shared_memory(queue):
+    """On a device that shares host memory a Topology's arrays are wrapped,
+    not copied; that is safe only because they are frozen."""
+    vertices, faces = procedural_mesh(300, seed=4)
+    topology = clnormals.Topology(faces, len(vertices))
+    clnormals.vertex_normals(vertices, topology, queue=queue)
+    constants = device_topology.constants_of(topology, queue.context)
+    for name in ("slots", "overflow_offsets"):
+        array = getattr(topology, name)
+        assert not array.flags.writeable
+        host = np.empty_like(array)
+        cl.enqueue_copy(queue, host, constants[name])
+        assert np.array_equal(host, array)
+        if buffers.shares_host_memory(queue.device):
+            assert constants[name].hostbuf is array

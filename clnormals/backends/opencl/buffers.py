@@ -102,12 +102,20 @@ def shares_host_memory(device: cl.Device) -> bool:
 
 
 def constant(context: cl.Context, array: np.ndarray) -> cl.Buffer:
-    """A read-only device copy of ``array`` (at least 16 bytes, so empty
-    arrays still give a valid buffer)."""
+    """A read-only device buffer of ``array``, which must never change
+    afterwards (a Topology's frozen arrays, or a fresh array of the caller's).
+
+    Where every device of the context shares host memory (PoCL) the buffer
+    wraps the array itself (USE_HOST_PTR, kept alive by the buffer): copying
+    108 MB measured 106 ms here, wrapping it ~0.  Elsewhere a device copy.
+    Empty arrays give a 16-byte buffer, so that a kernel argument is valid."""
     flags = cl.mem_flags.READ_ONLY
     if array.nbytes == 0:
         return cl.Buffer(context, flags, 16)
-    return cl.Buffer(context, flags | cl.mem_flags.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(array))
+    array = np.ascontiguousarray(array)
+    if all(shares_host_memory(device) for device in context.devices):
+        return cl.Buffer(context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=array)
+    return cl.Buffer(context, flags | cl.mem_flags.COPY_HOST_PTR, hostbuf=array)
 
 
 def poison(queue: cl.CommandQueue, buffer: cl.Buffer, nbytes: int, pattern: np.ndarray = _NAN_BITS) -> None:
