@@ -32,7 +32,7 @@ def sphere_normals(
     -------
     (V, 3) float32 unit rows; (0, 0, 0) for a vertex at the center.
     """
-    vertices = validate.vertices(_points_of(vertices))
+    vertices = validate.vertices(validate.vertices_of(vertices))
     center = validate.center(center, vertices)
     signs = validate.signs(signs, len(vertices))
     out = validate.output_or_new(out, vertices.shape)
@@ -54,7 +54,7 @@ def fit_sphere(vertices) -> tuple[np.ndarray, float]:
     center : (3,) float64
     radius : float
     """
-    points = validate.vertices(_points_of(vertices)).astype(np.float64)
+    points = validate.vertices(validate.vertices_of(vertices)).astype(np.float64)
     offset = points.mean(axis=0) if len(points) else np.zeros(3)
     local = points - offset  # centered for conditioning
     system = np.column_stack([2 * local, np.ones(len(local))])
@@ -150,7 +150,7 @@ def implicit_normals(
     finite.  A build error in an expression raises ImplicitExpressionError
     (a ValueError) with the expression and the compiler log.
     """
-    vertices = validate.vertices(_points_of(vertices))
+    vertices = validate.vertices(validate.vertices_of(vertices))
     surface = implicit.surface(f, grad, params)
     if step is None:
         diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0))) if len(vertices) else 0.0
@@ -245,8 +245,3 @@ def transform_normals(
     out = validate.output_or_new(out, shape[1:] if one else shape)
     backends.get(backend, queue).transform_normals(flat, matrices, out=out[None] if one else out)
     return out
-
-
-def _points_of(vertices):
-    """The vertices of a ``trimesh.Trimesh``, or ``vertices`` itself."""
-    return vertices.vertices if validate.is_mesh(vertices) else vertices

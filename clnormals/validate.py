@@ -249,6 +249,12 @@ def is_mesh(value) -> bool:
     return hasattr(value, "vertices") and hasattr(value, "faces")
 
 
+def vertices_of(value):
+    """The vertices of a ``trimesh.Trimesh``, or ``value`` itself (for
+    functions that take vertices only)."""
+    return value.vertices if is_mesh(value) else value
+
+
 def mesh_faces(value) -> tuple:
     """(faces, n_vertices) of a ``trimesh.Trimesh``; TypeError for anything else."""
     if not is_mesh(value):
@@ -355,18 +361,6 @@ def grid_heights(value, name: str = "heights") -> np.ndarray:
         return f"{name}[{i}, {j}] is {array[i, j]} (found {int(bad.sum())} such values)"
 
     return finite_in_range(array, name, locate)
-
-
-def grid_frame(value, grid, name: str | None = None) -> np.ndarray:
-    """A frame of ``grid``: its (H, W, 3) points, or (H, W) heights when the
-    grid has a spacing; of exactly ``grid.frame_shape``."""
-    if grid.spacing is None:
-        array = grid_points(value, name or "points")
-    else:
-        array = grid_heights(value, name or "heights")
-    if array.shape != grid.frame_shape:
-        raise ValueError(f"{name or 'frame'} must have shape {grid.frame_shape}; found {array.shape}")
-    return array
 
 
 # -- approximations ------------------------------------------------------------------

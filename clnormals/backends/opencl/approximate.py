@@ -24,26 +24,9 @@ def sphere_normals(
     if n_vertices == 0:
         return result
     kernel = kernels(queue.context, "approximate.cl")["sphere_normals"]
-    positions, uploaded = buffers.upload(queue, vertices)
-    sign_buffer = buffers.constant(queue.context, signs if signs is not None else np.ones(1, np.int8))
-    output = buffers.HostOutput(queue, result)
-    buffers.poison(queue, output.buffer, 12 * n_vertices)
+    signs_buffer = buffers.constant(queue.context, signs if signs is not None else np.ones(1, np.int8))
     cx, cy, cz = (np.float32(c) for c in center)
-    event = buffers.launch(
-        kernel,
-        queue,
-        n_vertices,
-        positions,
-        sign_buffer,
-        output.buffer,
-        cx,
-        cy,
-        cz,
-        np.int32(signs is not None),
-        np.int32(n_vertices),
-        wait_for=uploaded,
-    )
-    return output.fetch([event])
+    return _per_vertex(queue, kernel, vertices, signs_buffer, result, cx, cy, cz, np.int32(signs is not None))
 
 
 def transform_normals(
@@ -106,22 +89,8 @@ def implicit_normals(
     result = np.empty((n_vertices, 3), np.float32) if out is None else out
     if n_vertices == 0:
         return result
-    positions, uploaded = buffers.upload(queue, vertices)
     constants = buffers.constant(queue.context, values)
-    output = buffers.HostOutput(queue, result)
-    buffers.poison(queue, output.buffer, 12 * n_vertices)
-    event = buffers.launch(
-        kernel,
-        queue,
-        n_vertices,
-        positions,
-        constants,
-        output.buffer,
-        np.float32(step),
-        np.int32(n_vertices),
-        wait_for=uploaded,
-    )
-    return output.fetch([event])
+    return _per_vertex(queue, kernel, vertices, constants, result, np.float32(step))
 
 
 def concavity_signs(
@@ -164,5 +133,18 @@ def concavity_signs(
         np.int32(len(faces)),
         np.int32(n_vertices),
         wait_for=uploaded,
+    )
+    return output.fetch([event])
+
+
+def _per_vertex(queue: cl.CommandQueue, kernel: cl.Kernel, vertices: np.ndarray, table: cl.Buffer, result, *scalars):
+    """Run a kernel of the form ``(positions, table, normals, *scalars,
+    n_vertices)``, one work-item per vertex, into ``result`` (V, 3) float32."""
+    n_vertices = len(vertices)
+    positions, uploaded = buffers.upload(queue, vertices)
+    output = buffers.HostOutput(queue, result)
+    buffers.poison(queue, output.buffer, 12 * n_vertices)
+    event = buffers.launch(
+        kernel, queue, n_vertices, positions, table, output.buffer, *scalars, np.int32(n_vertices), wait_for=uploaded
     )
     return output.fetch([event])
