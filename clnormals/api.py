@@ -99,11 +99,13 @@ def vertex_normals(
     backend : "opencl" (default) or "numpy" (float64 specification)
     queue : pyopencl.CommandQueue, optional (default device otherwise)
     method : OpenCL only: "fused" (one kernel over per-vertex face pairs),
-        "gather" (face kernel, then a CSR gather), or "auto" (default):
-        "fused" for a Topology, which is built to be reused, and "gather" for
-        raw faces, whose one-off call would not repay the fused layout's
-        build.  All compute the same definition (results differ in the last
-        bits only); the same call always gives the same bits.
+        "gather" (face kernel, then a CSR gather), "stream" (CPU devices:
+        face streams summed into per-thread accumulators, no adjacency
+        built), or "auto" (default): "fused" for a Topology, which is built
+        to be reused; for raw faces "stream" on a CPU device and "gather"
+        elsewhere (a one-off call would not repay building an adjacency).
+        All compute the same definition (results differ in the last bits
+        only); the same call on the same device always gives the same bits.
     out : (V, 3) float32 C-contiguous array, optional: written and returned
         instead of a new array
 
@@ -112,12 +114,16 @@ def vertex_normals(
     (V, 3) float32, C-contiguous, in the caller's vertex order: unit rows, or
     (0, 0, 0) for a vertex with no face of non-zero area.
     """
-    vertices, topology, kept = mesh_arguments(vertices, faces_or_topology)
+    raw_vertices, raw_faces = validate.split_mesh(vertices, faces_or_topology)
+    vertices = validate.vertices(raw_vertices)
+    if isinstance(raw_faces, Topology):
+        faces = validate.matches(raw_faces, vertices.shape[0])
+    else:  # kept as given: the backend checks the index range in its own pass
+        faces = validate.face_array(raw_faces)
     weighting = validate.weighting(weighting)
-    if validate.method(method) == "auto":
-        method = "fused" if kept else "gather"
-    out = validate.output_or_new(out, (topology.n_vertices, 3))
-    return backends.get(backend, queue).vertex_normals(vertices, topology, weighting, method=method, out=out)
+    method = validate.method(method)
+    out = validate.output_or_new(out, (vertices.shape[0], 3))
+    return backends.get(backend, queue).vertex_normals(vertices, faces, weighting, method=method, out=out)
 
 
 def corner_normals(

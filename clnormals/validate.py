@@ -23,7 +23,7 @@ RULES = ("cone", "fan")
 BACKENDS = ("opencl", "numpy")
 """``opencl``: the kernels in kernels/; ``numpy``: the float64 specification."""
 
-METHODS = ("auto", "fused", "gather")
+METHODS = ("auto", "fused", "gather", "stream")
 """How the OpenCL backend computes vertex normals (see ``vertex_normals``)."""
 
 DIAGONALS = ("main", "anti")
@@ -193,8 +193,39 @@ def triangles(value) -> tuple[tuple[int, ...], np.ndarray]:
     return array.shape, vertices(array.reshape(-1, 3), "triangles")
 
 
+def face_array(value, name: str = "faces") -> np.ndarray:
+    """Coerce triangle indices without checking their range, for a consumer
+    that checks it in its own pass (the one-shot kernel, or ``faces``).
+
+    Parameters
+    ----------
+    value : (F, 3) array_like of an integer dtype (floats and bools are
+        refused, not cast); an empty sequence means no faces.
+
+    Returns
+    -------
+    (F, 3) int32 or int64, C-contiguous: the array itself when it already is
+    one (no copy); other integer dtypes become int64, which holds every
+    index in range (an unsigned value past int64's range wraps negative and
+    is refused by the range check).
+    """
+    array = np.asarray(value)
+    if array.size == 0 and array.ndim in (1, 2) and array.dtype != bool:
+        if array.ndim == 1 or array.shape[1] == 3:
+            return np.zeros((0, 3), dtype=np.int32)
+    if not np.issubdtype(array.dtype, np.integer) or array.dtype == bool:
+        raise TypeError(f"{name} must have an integer dtype; found dtype {array.dtype}")
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (F, 3); found shape {array.shape}")
+    if 3 * array.shape[0] > MAX_VERTICES:
+        raise ValueError(f"{name}: at most {MAX_VERTICES // 3} faces are supported; found {array.shape[0]}")
+    dtype = array.dtype if array.dtype in (np.dtype(np.int32), np.dtype(np.int64)) else np.int64
+    with np.errstate(over="ignore"):
+        return np.ascontiguousarray(array, dtype=dtype)
+
+
 def faces(value, n_vertices: int, name: str = "faces") -> np.ndarray:
-    """Coerce triangle indices.
+    """Coerce triangle indices and check their range.
 
     Parameters
     ----------
@@ -206,18 +237,9 @@ def faces(value, n_vertices: int, name: str = "faces") -> np.ndarray:
     -------
     (F, 3) int32, C-contiguous.
     """
-    array = np.asarray(value)
-    if array.size == 0 and array.ndim in (1, 2) and array.dtype != bool:
-        if array.ndim == 1 or array.shape[1] == 3:
-            return np.zeros((0, 3), dtype=np.int32)
-    if not np.issubdtype(array.dtype, np.integer) or array.dtype == bool:
-        raise TypeError(f"{name} must have an integer dtype; found dtype {array.dtype}")
-    if array.ndim != 2 or array.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (F, 3); found shape {array.shape}")
     if not 0 <= n_vertices <= MAX_VERTICES:
         raise ValueError(f"n_vertices must be in [0, {MAX_VERTICES}]; found {n_vertices}")
-    if 3 * array.shape[0] > MAX_VERTICES:
-        raise ValueError(f"{name}: at most {MAX_VERTICES // 3} faces are supported; found {array.shape[0]}")
+    array = face_array(value, name)
     # two whole-array reductions (~6x faster than a per-element mask here);
     # the offending faces are located only on failure
     if array.size and not (int(array.min()) >= 0 and int(array.max()) < n_vertices):

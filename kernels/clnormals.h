@@ -242,6 +242,28 @@ CLN_INLINE void cln_corner_terms(float ax, float ay, float az, float bx, float b
     *nz = cz * inv_len_c;
 }
 
+#if CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX
+/* The three corner weights of the face (p0, p1, p2), whose cross product
+ * has length len_c: the angle theta_k, or sin(theta_k) / (|a| |b|), at
+ * corner k (a = p[k+1] - p[k], b = p[k+2] - p[k]).  The caller zeroes them
+ * for a zero-area face. */
+CLN_INLINE float3 cln_face_corner_weights(float3 p0, float3 p1, float3 p2, float len_c)
+{
+    float3 e01 = p1 - p0, e12 = p2 - p1, e20 = p0 - p2;
+#if CLN_WEIGHTING == CLN_ANGLE
+    /* |a x b| = |c| at every corner */
+    return (float3)(cln_atan2_nonneg(len_c, -dot(e01, e20)),
+                    cln_atan2_nonneg(len_c, -dot(e12, e01)),
+                    cln_atan2_nonneg(len_c, -dot(e20, e12)));
+#else
+    float l01 = length(e01), l12 = length(e12), l20 = length(e20);
+    float3 ab = (float3)(l01 * l20, l12 * l01, l20 * l12);
+    /* (|c| / ab) / ab: no overflow; ab under 1e-30 (edges < ~1e-15) adds nothing */
+    return select((float3)(0.0f), ((float3)(len_c) / ab) / ab, isgreater(ab, (float3)(1e-30f)));
+#endif
+}
+#endif
+
 #ifdef CLN_PACKED_POSITIONS
 /* Add w n_f of the face (v, j, k) around p_v = (px, py, pz) to s: the
  * fused kernels' form of a corner, from the slot pair (j, k). */

@@ -46,19 +46,7 @@ __kernel void face_normals(CLN_POSITIONS positions,
     areas[f] = 0.5f * len_c;
 
 #if CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX
-    float3 e01 = p1 - p0, e12 = p2 - p1, e20 = p0 - p2;
-    float3 w;
-#if CLN_WEIGHTING == CLN_ANGLE
-    /* corner k: a = p[k+1] - p[k], b = p[k+2] - p[k]; |a x b| = |c| */
-    w = (float3)(cln_atan2_nonneg(len_c, -dot(e01, e20)),
-                 cln_atan2_nonneg(len_c, -dot(e12, e01)),
-                 cln_atan2_nonneg(len_c, -dot(e20, e12)));
-#else
-    float l01 = length(e01), l12 = length(e12), l20 = length(e20);
-    float3 ab = (float3)(l01 * l20, l12 * l01, l20 * l12);
-    /* (|c| / ab) / ab: no overflow; ab under 1e-30 (edges < ~1e-15) adds nothing */
-    w = select((float3)(0.0f), ((float3)(len_c) / ab) / ab, isgreater(ab, (float3)(1e-30f)));
-#endif
+    float3 w = cln_face_corner_weights(p0, p1, p2, len_c);
     cln_store3(degenerate ? (float3)(0.0f) : w, f, corner_weights);
 #endif
 }

@@ -27,7 +27,7 @@ from .helpers import (
 )
 
 WEIGHTINGS = clnormals.WEIGHTINGS
-LAYOUTS = [("fused", None), ("fused", "rcm"), ("gather", None), ("gather", "rcm")]
+LAYOUTS = [("fused", None), ("fused", "rcm"), ("gather", None), ("gather", "rcm"), ("stream", None)]
 
 
 def opencl_normals(vertices, faces, weighting, method="fused", reorder=None, queue=None):
@@ -197,16 +197,22 @@ def test_area_weighting_below_the_squared_range(method, reorder, queue):
 
 def test_auto_method_picks_by_argument(queue, monkeypatch):
     from clnormals.backends.opencl import vertex_normals as opencl_vertex_normals
+    from clnormals.backends.opencl import vertex_stream
 
     used = []
     real = opencl_vertex_normals.vertex_normals
     monkeypatch.setattr(
         opencl_vertex_normals, "vertex_normals", lambda *a, **k: used.append(k["method"]) or real(*a, **k)
     )
+    real_stream = vertex_stream.vertex_normals_stream
+    monkeypatch.setattr(
+        vertex_stream, "vertex_normals_stream", lambda *a, **k: used.append("stream") or real_stream(*a, **k)
+    )
     vertices, faces = procedural_mesh(100)
     clnormals.vertex_normals(vertices, faces, queue=queue)
     clnormals.vertex_normals(vertices, clnormals.Topology(faces, len(vertices)), queue=queue)
-    assert used == ["gather", "fused"]
+    one_shot = "stream" if vertex_stream.stream_count(queue.device, len(vertices)) else "gather"
+    assert used == [one_shot, "fused"]
 
 
 @pytest.mark.parametrize("far", [1e3, 1e5])
@@ -217,8 +223,9 @@ def test_sliver_triangles(far, weighting, queue):
     faces = [[2, 1, 0]]
     expected = specification.vertex_normals(vertices.astype(np.float64), faces, weighting)
     # the face kernel uses the two shortest edges: exact to float32 precision
-    robust = opencl_normals(vertices, faces, weighting, "gather", None, queue)
-    assert_directions_agree(robust, expected, 1e-4)
+    for method in ("gather", "stream"):
+        robust = opencl_normals(vertices, faces, weighting, method, None, queue)
+        assert_directions_agree(robust, expected, 1e-4)
     # the fused kernel uses each corner's own edges: within its documented
     # bound ~eps / sin(corner) at the sharp corner, and unit everywhere
     fused = opencl_normals(vertices, faces, weighting, "fused", None, queue)
@@ -296,3 +303,43 @@ def test_faces_with_coincident_positions_add_exactly_nothing(weighting, method, 
     assert np.array_equal(normals, np.zeros_like(normals))
     corners = clnormals.corner_normals(vertices, faces, crease_angle=30.0, weighting=weighting)
     assert np.array_equal(corners, np.zeros_like(corners))
+
+
+def _stream_device(queue) -> bool:
+    from clnormals.backends.opencl import vertex_stream
+
+    return vertex_stream.stream_count(queue.device, 1) > 0
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_one_shot_reads_any_integer_faces_with_the_same_bits(weighting, queue):
+    # the stream kernel reads int32 and int64 faces as given; other integer
+    # dtypes become int64; all must give the bits of the int32 faces
+    if not _stream_device(queue):
+        pytest.skip("the stream method runs on CPU devices only")
+    vertices, faces = procedural_mesh(30000, seed=8)
+    expected = clnormals.vertex_normals(vertices, faces.astype(np.int32), weighting=weighting, queue=queue)
+    assert_matches_reference(expected, vertices, faces, weighting)
+    for dtype in (np.int64, np.uint32, np.int16 if len(vertices) < 2**15 else np.int64):
+        again = clnormals.vertex_normals(vertices, faces.astype(dtype), weighting=weighting, queue=queue)
+        assert again.tobytes() == expected.tobytes()
+    strided = np.asfortranarray(faces)
+    assert clnormals.vertex_normals(vertices, strided, weighting=weighting, queue=queue).tobytes() == expected.tobytes()
+
+
+@pytest.mark.parametrize("bad", [-1, 1 << 32, (1 << 32) + 3, 1 << 62])
+@pytest.mark.parametrize("where", [0, 7777, -1])
+def test_one_shot_rejects_out_of_range_faces(bad, where, queue):
+    # indices checked in the kernel: negatives, and int64 values whose low
+    # 32 bits are in range, must not pass
+    vertices, faces = procedural_mesh(20000, seed=9)
+    faces = faces.copy()
+    faces[where, 1] = bad
+    row = where % len(faces)
+    for method in ("auto", "stream", "gather"):
+        if method == "stream" and not _stream_device(queue):
+            continue
+        with pytest.raises(ValueError, match=f"face {row} is"):
+            clnormals.vertex_normals(vertices, faces, method=method, queue=queue)
+    with pytest.raises(ValueError, match=f"face {row} is"):
+        clnormals.vertex_normals(vertices, faces, backend="numpy")

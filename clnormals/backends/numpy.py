@@ -25,6 +25,7 @@ import scipy.sparse
 import scipy.sparse.csgraph
 
 from .. import concavity as _concavity
+from .. import validate
 from ..grid import Grid, grid_faces, heightfield_points
 from ..implicit import BUILTINS, Surface
 from ..topology import Topology
@@ -144,6 +145,8 @@ def vertex_normals(vertices, topology, weighting: str = "area", *, method: str =
     -------
     (V, 3) float64 unit rows; (0, 0, 0) where no face contributes.
     """
+    if not isinstance(topology, Topology):
+        topology = validate.faces(topology, len(vertices))  # raw faces arrive with their range unchecked
     sums, _ = vertex_normal_sums(vertices, topology, weighting)
     return _into(_unit_rows(sums), out)
 

@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import approximate, corner_normals, face_normals, grid_normals, vertex_normals
+from ...topology import Topology
+from . import approximate, corner_normals, face_normals, grid_normals, vertex_normals, vertex_stream
 from .context import NoDeviceError, all_devices, choose_device, default_queue, default_reason
 from .programs import KernelBuildError, kernel_dir
 
@@ -30,6 +31,18 @@ class OpenCL:
         return face_normals.face_normals(vertices, topology, queue=self.queue, out=out, areas_out=areas_out)
 
     def vertex_normals(self, vertices, topology, weighting="area", *, method="auto", out=None) -> np.ndarray:
+        """``topology``: a Topology, or raw (F, 3) int32/int64 faces (range
+        checked here).  "auto": "fused" for a Topology; for raw faces
+        "stream" where the device runs it (a CPU), else "gather"."""
+        raw = not isinstance(topology, Topology)
+        if method == "auto":
+            streams = raw and vertex_stream.stream_count(self.queue.device, vertices.shape[0])
+            method = "stream" if streams else ("gather" if raw else "fused")
+        if method == "stream":
+            faces = topology if raw else topology.faces
+            return vertex_stream.vertex_normals_stream(vertices, faces, weighting, queue=self.queue, out=out)
+        if raw:
+            topology = Topology(topology, vertices.shape[0])
         return vertex_normals.vertex_normals(vertices, topology, weighting, method=method, queue=self.queue, out=out)
 
     def corner_normals(

@@ -126,7 +126,8 @@ def vertex_normals(
     vertices : (V, 3) float32, validated, V == topology.n_vertices
     topology : Topology
     weighting : one of WEIGHTINGS
-    method : "fused" or "gather" ("auto" means "fused")
+    method : "fused" or "gather" ("auto" means "fused"; "stream" is
+        vertex_stream's)
     out : (V, 3) float32 C-contiguous array to write, validated; or None
 
     Returns
