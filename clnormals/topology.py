@@ -133,6 +133,53 @@ class Topology:
         """(F,) int32, caller index of internal face i."""
         return self._internal[1]
 
+    # -- layouts computed elsewhere -------------------------------------------
+
+    @property
+    def has_vertex_layout(self) -> bool:
+        """Whether the CSR and the fused layout exist yet (they are lazy)."""
+        return "_csr" in self.__dict__ and "_pairs" in self.__dict__
+
+    def set_vertex_layout(self, csr_offsets, csr_corners, corner_ranks, slots, overflow_offsets, overflow) -> None:
+        """Take the CSR, the corner ranks and the fused layout from a faster
+        builder (the OpenCL backend's counting sort on the device) instead of
+        computing them here.  They must be exactly the arrays this class
+        computes (int32; shapes as the properties document): tests compare
+        them element for element."""
+        n_vertices, n_corners = self.n_vertices, 3 * self.n_faces
+        expected = {
+            "csr_offsets": (csr_offsets, (n_vertices + 1,)),
+            "csr_corners": (csr_corners, (n_corners,)),
+            "corner_ranks": (corner_ranks, (n_corners,)),
+            "slots": (slots, (SLOTS * n_vertices, 2)),
+            "overflow_offsets": (overflow_offsets, (n_vertices + 1,)),
+        }
+        for name, (array, shape) in expected.items():
+            if array.dtype != np.int32 or array.shape != shape:
+                raise ValueError(f"{name}: expected int32 {shape}; found {array.dtype} {array.shape}")
+        if overflow.dtype != np.int32 or overflow.shape != (int(overflow_offsets[-1]), 2):
+            raise ValueError(f"overflow: expected int32 ({int(overflow_offsets[-1])}, 2); found {overflow.shape}")
+        self.__dict__["_csr"] = (_frozen(csr_offsets), _frozen(csr_corners))
+        self.__dict__["_corner_ranks"] = _frozen(corner_ranks)
+        self.__dict__["_pairs"] = (_frozen(slots), _frozen(overflow_offsets), _frozen(overflow))
+
+    @property
+    def has_corner_links(self) -> bool:
+        """Whether ``corner_links`` and ``slot_links`` exist yet (they are lazy)."""
+        return "corner_links" in self.__dict__ and "slot_links" in self.__dict__
+
+    def set_corner_links(self, corner_links, slot_links) -> None:
+        """Take ``corner_links`` and ``slot_links`` from a faster builder
+        (see set_vertex_layout)."""
+        for name, array, size in (
+            ("corner_links", corner_links, 3 * self.n_faces),
+            ("slot_links", slot_links, self.n_vertices),
+        ):
+            if array.dtype != np.int32 or array.shape != (size,):
+                raise ValueError(f"{name}: expected int32 ({size},); found {array.dtype} {array.shape}")
+        self.__dict__["corner_links"] = _frozen(corner_links)
+        self.__dict__["slot_links"] = _frozen(slot_links)
+
     # -- vertex -> corner CSR (internal order) -------------------------------
 
     @cached_property
@@ -226,11 +273,12 @@ class Topology:
     @cached_property
     def _rows(self) -> tuple[np.ndarray, np.ndarray]:
         ranks = self._corner_ranks.reshape(-1, 3)
-        row_slot = np.empty((self.n_faces, 3), dtype=np.uint8)
-        row_slot[self.face_order] = np.minimum(ranks, 255)
-        if self.reorder is None:
+        if self.reorder is None:  # internal faces are the caller's
+            row_slot = np.minimum(ranks, 255).astype(np.uint8)
             row_vertex = self.faces.ravel()
         else:
+            row_slot = np.empty((self.n_faces, 3), dtype=np.uint8)
+            row_slot[self.face_order] = np.minimum(ranks, 255)
             row_vertex = self.rank[self.faces].ravel()
         return _frozen(row_vertex), _frozen(row_slot.ravel())
 

@@ -98,6 +98,7 @@ def test_poisoned_output_catches_unwritten_rows(queue, monkeypatch, reorder):
     that the harness itself detects it by launching over too few items."""
     vertices, faces = procedural_mesh(200)
     topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
+    assert topology.slots.size  # built before the launches are cut short (a device build would be cut too)
     # fewer work-items than vertices
     monkeypatch.setattr(buffers, "global_size", lambda n, local: (buffers.LOCAL_SIZE,))
     normals = clnormals.vertex_normals(vertices, topology, queue=queue)
@@ -151,3 +152,50 @@ def test_constants_wrap_frozen_topology_arrays_on_shared_memory(queue):
         assert np.array_equal(host, array)
         if buffers.shares_host_memory(queue.device):
             assert constants[name].hostbuf is array
+
+
+def test_program_binaries_are_cached_across_processes(queue, tmp_path, monkeypatch):
+    # a new process is simulated by emptying the in-process cache: the
+    # second build must come from the binary the first one left, give the
+    # same results, and a damaged file must only mean a rebuild
+    from clnormals.backends.opencl import programs
+
+    monkeypatch.setenv("CLNORMALS_CACHE_DIR", str(tmp_path))
+    vertices, faces = procedural_mesh(3000, seed=3)
+    built_from = []
+    real_program = programs.cl.Program
+
+    def spy(context, *args):
+        built_from.append("binary" if len(args) == 2 else "source")
+        return real_program(context, *args)
+
+    monkeypatch.setattr(programs.cl, "Program", spy)
+    monkeypatch.setattr(programs, "_programs", {})
+    first = clnormals.vertex_normals(vertices, faces, weighting="angle", queue=queue)
+    files = sorted((tmp_path / "programs").glob("*.bin"))
+    assert built_from and set(built_from) == {"source"} and len(files) == len(built_from)
+
+    built_from.clear()
+    monkeypatch.setattr(programs, "_programs", {})
+    again = clnormals.vertex_normals(vertices, faces, weighting="angle", queue=queue)
+    assert set(built_from) == {"binary"} and again.tobytes() == first.tobytes()
+
+    for file in files:
+        file.write_bytes(b"not a program")
+    built_from.clear()
+    monkeypatch.setattr(programs, "_programs", {})
+    damaged = clnormals.vertex_normals(vertices, faces, weighting="angle", queue=queue)
+    assert built_from.count("source") == len(files) and damaged.tobytes() == first.tobytes()
+    assert all(file.read_bytes() != b"not a program" for file in files)
+
+
+def test_program_cache_can_be_turned_off(queue, tmp_path, monkeypatch):
+    from clnormals.backends.opencl import programs
+
+    monkeypatch.setenv("CLNORMALS_CACHE_DIR", "")
+    monkeypatch.setattr(programs, "_programs", {})
+    assert programs.cache_dir() is None
+    vertices, faces = procedural_mesh(100)
+    clnormals.vertex_normals(vertices, faces, queue=queue)
+    monkeypatch.setenv("CLNORMALS_CACHE_DIR", str(tmp_path))
+    assert programs.cache_dir() == tmp_path / "programs"

@@ -64,3 +64,75 @@ def test_reorder_mesh_keeps_the_mesh(queue):
     before = clnormals.vertex_normals(vertices, faces, queue=queue)
     after = clnormals.vertex_normals(new_vertices, new_faces, queue=queue)
     assert np.abs(after - before[order]).max() < 1e-6
+
+
+def _topology_arrays(topology) -> dict:
+    names = ("csr_offsets", "csr_corners", "slots", "overflow_offsets", "overflow", "overflow_vertices")
+    names += ("row_vertex", "row_slot", "corner_links", "slot_links")
+    return {name: np.asarray(getattr(topology, name)) for name in names}
+
+
+def _device_build_cases():
+    rng = np.random.default_rng(21)
+    vertices, faces = procedural_mesh(3000, seed=4)
+    n = len(vertices)
+    yield "procedural", faces, n
+    # non-manifold edges, repeated indices, duplicated faces, isolated vertices
+    messy = np.concatenate([faces, faces[:50], rng.integers(0, n, (400, 3)), [[7, 7, 8], [9, 9, 9], [3, 4, 3]]])
+    yield "messy", messy, n + 5
+    # a fan of 300 faces around vertex 0: past the kernel's 16-corner row
+    # cache and past row_slot's 255
+    ring = np.arange(1, 301)
+    yield "high valence", np.column_stack([np.zeros(300, np.int64), ring, ring % 300 + 1]), 301
+    yield "no faces", np.zeros((0, 3), np.int64), 5
+    random = rng.integers(0, 40, (200, 3))
+    yield "small random", random, 40
+
+
+@pytest.mark.parametrize("reorder", [None, "rcm"])
+def test_device_build_gives_the_host_arrays(reorder, queue):
+    # the OpenCL counting sort (kernels/topology_build.cl) must produce
+    # exactly the arrays the Topology computes itself
+    from clnormals.backends.opencl import topology_build
+
+    if not topology_build.can_build(queue.device, clnormals.Topology([[0, 1, 2]], 3)):
+        pytest.skip("device layouts are built on CPU devices only")
+    for label, faces, n_vertices in _device_build_cases():
+        host = clnormals.Topology(faces, n_vertices, reorder=reorder)
+        device = clnormals.Topology(faces, n_vertices, reorder=reorder)
+        topology_build.build_corner_links(queue, device)
+        assert device.has_vertex_layout and device.has_corner_links
+        expected, found = _topology_arrays(host), _topology_arrays(device)
+        for name in expected:
+            assert found[name].dtype == expected[name].dtype, (label, name)
+            assert np.array_equal(found[name], expected[name]), (label, name)
+        assert not found["slots"].flags.writeable
+
+
+def test_device_build_is_used_by_the_kernels(queue, monkeypatch):
+    # where the device builds layouts, the host's own builds never run
+    from clnormals import topology as topology_module
+    from clnormals.backends.opencl import topology_build
+
+    vertices, faces = procedural_mesh(2000, seed=6)
+    topology = clnormals.Topology(faces, len(vertices))
+    if not topology_build.can_build(queue.device, topology):
+        pytest.skip("device layouts are built on CPU devices only")
+
+    def host_build(*args, **kwargs):
+        raise AssertionError("the host built a layout the device should have")
+
+    monkeypatch.setattr(topology_module.scipy.sparse, "csr_matrix", host_build)
+    monkeypatch.setattr(topology_module, "_slots_connected", host_build)
+    clnormals.corner_normals(vertices, topology, rule="fan", queue=queue)
+    clnormals.vertex_normals(vertices, topology, method="fused", queue=queue)
+    assert topology.has_vertex_layout and topology.has_corner_links
+
+
+def test_set_layout_checks_shapes():
+    topology = clnormals.Topology([[0, 1, 2]], 3)
+    with pytest.raises(ValueError, match="csr_offsets"):
+        empty = np.zeros(0, np.int32)
+        topology.set_vertex_layout(empty, empty, empty, np.zeros((18, 2), np.int32), np.zeros(4, np.int32), empty)
+    with pytest.raises(ValueError, match="slot_links"):
+        topology.set_corner_links(np.full(3, -1, np.int32), np.zeros(2, np.int32))

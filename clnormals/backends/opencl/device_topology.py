@@ -19,7 +19,7 @@ import numpy as np
 import pyopencl as cl
 
 from ...topology import Topology
-from . import buffers
+from . import buffers, topology_build
 from .programs import kernels
 
 
@@ -33,13 +33,33 @@ class TopologyConstants:
         self._lock = threading.Lock()
 
     def __getitem__(self, name: str) -> cl.Buffer:
-        """The topology array ``name`` (e.g. "order", "slots"), uploaded on first use."""
+        """The topology array ``name`` (e.g. "order", "slots"), uploaded on
+        first use; the layouts built on the device where it can
+        (topology_build), else by the Topology itself."""
         with self._lock:
             buffer = self._buffers.get(name)
             if buffer is None:
+                self._build_on_device(name)
                 buffer = buffers.constant(self.context, getattr(self.topology, name))
                 self._buffers[name] = buffer
             return buffer
+
+    def _build_on_device(self, name: str) -> None:
+        if name not in _VERTEX_LAYOUT and name not in _CORNER_LINKS:
+            return
+        device = self.context.devices[0]
+        if not topology_build.can_build(device, self.topology):
+            return
+        queue = cl.CommandQueue(self.context, device)
+        if name in _CORNER_LINKS:
+            topology_build.build_corner_links(queue, self.topology)
+        else:
+            topology_build.build_vertex_layout(queue, self.topology)
+
+
+_VERTEX_LAYOUT = frozenset({"csr_offsets", "csr_corners", "slots", "overflow_offsets", "overflow", "overflow_vertices"})
+_VERTEX_LAYOUT |= {"row_slot"}  # from the corner ranks
+_CORNER_LINKS = frozenset({"corner_links", "slot_links"})
 
 
 class _Entry:

@@ -1,6 +1,7 @@
 """Kernel sources, program builds and kernel objects, each made once.
 
-Programs are cached per (context, file, generated prefix, defines); their
+Programs are cached per (context, file, generated prefix, defines), and
+their binaries across processes (``cache_dir``); their
 kernels are taken from ``program.all_kernels()`` once, so a caller names only
 the kernel it wants.  ``clnormals.h`` is prepended to each source rather than
 reached through ``-I``, so a build never depends on an include path and any
@@ -9,6 +10,7 @@ cache keyed on the source text also covers the header.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import threading
 from importlib.resources import files
@@ -53,6 +55,57 @@ _lock = threading.Lock()
 _programs: dict[tuple, dict[str, cl.Kernel]] = {}
 
 
+def cache_dir() -> Path | None:
+    """Where program binaries are kept across processes:
+    $CLNORMALS_CACHE_DIR, else $XDG_CACHE_HOME/clnormals (~/.cache/clnormals);
+    None when $CLNORMALS_CACHE_DIR is "" (no cache across processes)."""
+    folder = os.environ.get("CLNORMALS_CACHE_DIR")
+    if folder == "":
+        return None
+    if folder is None:
+        folder = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "clnormals"
+    return Path(folder) / "programs"
+
+
+def _binary_path(context: cl.Context, source: str, options: list[str]) -> Path | None:
+    """The cache file of this program on this context's one device (None
+    for a context of several devices, or with the cache off).  The key
+    covers the source (header included), the options, and the device, its
+    driver and platform versions, so a driver update rebuilds."""
+    folder = cache_dir()
+    if folder is None or len(context.devices) != 1:
+        return None
+    device = context.devices[0]
+    identity = [device.name, device.version, device.driver_version, device.platform.name, device.platform.version]
+    digest = hashlib.sha256("\0".join([source, *options, *identity, cl.VERSION_TEXT]).encode()).hexdigest()
+    return folder / f"{digest}.bin"
+
+
+def _build(context: cl.Context, source: str, options: list[str]) -> cl.Program:
+    """Build from the cached binary when there is one (PoCL here: ~5 ms
+    against ~65 ms from source in a new process), else from source, then
+    keep its binary (reading it back costs ~0.3 s once per program and
+    device on PoCL).  A cache that is missing, stale or not writable only
+    means building from source."""
+    path = _binary_path(context, source, options)
+    if path is not None and path.is_file():
+        try:
+            program = cl.Program(context, list(context.devices), [path.read_bytes()])
+            return program.build(options=options)
+        except (cl.Error, OSError):
+            pass  # a damaged or foreign file: rebuilt and replaced below
+    program = cl.Program(context, source).build(options=options)
+    if path is not None:
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            partial = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.part")
+            partial.write_bytes(program.binaries[0])
+            os.replace(partial, path)  # atomic: a concurrent reader sees the old file or the new
+        except (cl.Error, OSError):
+            pass
+    return program
+
+
 def kernels(context: cl.Context, filename: str, prefix: str = "", **defines: int) -> dict[str, cl.Kernel]:
     """Every kernel of ``filename``, by name, built for ``context`` with
     ``defines`` (each a ``-DNAME=value``; pass only those the file uses) and
@@ -68,9 +121,8 @@ def kernels(context: cl.Context, filename: str, prefix: str = "", **defines: int
         found = _programs.get(key)
         if found is None:
             options = _options(defines)
-            program = cl.Program(context, _source(filename, prefix))
             try:
-                program.build(options=options)
+                program = _build(context, _source(filename, prefix), options)
             except cl.Error as error:
                 devices = ", ".join(d.name for d in context.devices)
                 raise KernelBuildError(

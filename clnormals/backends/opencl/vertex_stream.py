@@ -35,16 +35,18 @@ SCRATCH_BYTES = 256 << 20
 (to one at ~22M vertices), never the mesh size."""
 
 
-def stream_count(device: cl.Device, n_vertices: int) -> int:
-    """Streams for a mesh of ``n_vertices`` on ``device``: one per compute
-    unit (a CPU thread on PoCL), within MAX_STREAMS and SCRATCH_BYTES; 0 on a
-    device that is not a CPU, where one work-item per group would idle it.
+def stream_count(device: cl.Device, n_vertices: int, bytes_per_vertex: int = 12) -> int:
+    """Streams for a mesh of ``n_vertices`` on ``device``, each with
+    ``bytes_per_vertex`` of scratch per vertex: one per compute unit (a CPU
+    thread on PoCL), within MAX_STREAMS and SCRATCH_BYTES; 0 on a device that
+    is not a CPU sharing host memory, where one work-item per group would
+    idle it.  (kernels/topology_build.cl streams the same way.)
 
     The count fixes the order of every sum, so it depends only on the device
     and V: the same input on the same device gives the same bits."""
-    if not device.type & cl.device_type.CPU:
+    if not (device.type & cl.device_type.CPU and buffers.shares_host_memory(device)):
         return 0
-    by_memory = SCRATCH_BYTES // max(12 * n_vertices, 1)
+    by_memory = SCRATCH_BYTES // max(bytes_per_vertex * n_vertices, 1)
     return max(1, min(device.max_compute_units, MAX_STREAMS, by_memory))
 
 
