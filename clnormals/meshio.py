@@ -5,6 +5,7 @@ glTF ``NORMAL``)."""
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -67,17 +68,16 @@ def load(path) -> LoadedMesh:
     return LoadedMesh(vertices, faces, soup, notes)
 
 
+_OBJ_POLYGON = re.compile(rb"^f[ \t]+\S+[ \t]+\S+[ \t]+\S+[ \t]+[^\s#]", re.MULTILINE)
+"""A face line of four or more vertices (a comment after three does not count)."""
+
+
 def _polygons(path: Path, suffix: str) -> int:
     """How many faces of a text OBJ or OFF file have more than 3 vertices
     (trimesh triangulates them silently)."""
     try:
-        if suffix == ".obj":
-            count = 0
-            with open(path, encoding="utf-8", errors="replace") as lines:
-                for line in lines:
-                    if line.startswith("f ") and len(line.split()) > 4:
-                        count += 1
-            return count
+        if suffix == ".obj":  # one regular-expression scan (a line loop cost ~0.14 s for the bunny)
+            return len(_OBJ_POLYGON.findall(Path(path).read_bytes()))
         if suffix == ".off":
             words = Path(path).read_text(encoding="utf-8", errors="replace").split()
             if not words or not words[0].endswith("OFF"):

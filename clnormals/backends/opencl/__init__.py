@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from ...topology import Topology
-from . import approximate, corner_normals, face_normals, grid_normals, vertex_normals, vertex_stream
+from . import corner_normals, face_normals, grid_normals, vertex_normals, vertex_stream
 from .context import NoDeviceError, all_devices, choose_device, default_queue, default_reason
 from .programs import KernelBuildError, kernel_dir
 
@@ -56,15 +56,23 @@ class OpenCL:
         return grid_normals.grid_normals(frame, grid, weighting, queue=self.queue, out=out)
 
     def sphere_normals(self, vertices, center, signs=None, *, out=None) -> np.ndarray:
+        from . import approximate  # imported on first use: it pulls in the implicit and concavity modules
+
         return approximate.sphere_normals(vertices, center, signs, queue=self.queue, out=out)
 
     def concavity_signs(self, vertices, topology, center, *, out=None) -> np.ndarray:
+        from . import approximate  # imported on first use: it pulls in the implicit and concavity modules
+
         return approximate.concavity_signs(vertices, topology, center, queue=self.queue, out=out)
 
     def transform_normals(self, normals, matrices, *, out=None) -> np.ndarray:
+        from . import approximate  # imported on first use: it pulls in the implicit and concavity modules
+
         return approximate.transform_normals(normals, matrices, queue=self.queue, out=out)
 
     def implicit_normals(self, vertices, surface, step, *, out=None) -> np.ndarray:
+        from . import approximate  # imported on first use: it pulls in the implicit and concavity modules
+
         return approximate.implicit_normals(vertices, surface, step, queue=self.queue, out=out)
 
 

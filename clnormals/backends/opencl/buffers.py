@@ -41,13 +41,21 @@ def local_size_limit(kernel: cl.Kernel, device: cl.Device) -> int:
     )
 
 
+_fitting: dict[tuple[int, int, int], int] = {}
+
+
 def fitting_local_size(kernel: cl.Kernel, device: cl.Device, preferred: int = LOCAL_SIZE) -> int:
     """The largest power of two <= ``preferred`` within the kernel's and the
-    device's work-group limits (and the device's first-dimension limit)."""
-    limit = min(local_size_limit(kernel, device), device.max_work_item_sizes[0])
-    size = preferred
-    while size > 1 and size > limit:
-        size //= 2
+    device's work-group limits (and the device's first-dimension limit).
+    Remembered per kernel and device: the queries cost ~0.2 ms a launch."""
+    key = (kernel.int_ptr, device.int_ptr, preferred)
+    size = _fitting.get(key)
+    if size is None:
+        limit = min(local_size_limit(kernel, device), device.max_work_item_sizes[0])
+        size = preferred
+        while size > 1 and size > limit:
+            size //= 2
+        _fitting[key] = size
     return size
 
 

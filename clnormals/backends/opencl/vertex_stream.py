@@ -145,8 +145,8 @@ def vertex_normals_stream(
         finished = buffers.launch(
             program["stream_finish"], queue, n_vertices, sums, output.buffer, np.int32(n_vertices), wait_for=[summed]
         )
+        output.fetch([finished])  # after the flags' kernel too
         flags.fetch([summed])
-        output.fetch([finished])
     if int(first_bad.min()) < n_faces:
         validate.faces(faces, n_vertices)  # raises, naming the first bad face
         raise RuntimeError("the kernel flagged a face that validate.faces accepts")
