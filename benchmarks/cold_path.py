@@ -29,33 +29,26 @@ import clnormals
 from clnormals.backends.opencl import default_queue
 
 try:  # the script runs from anywhere
-    from benchmarks.common import SHARED_MESHES, copy_bandwidth, interleaved_seconds, machine, standard_mesh
+    from benchmarks.common import (
+        SHARED_MESHES,
+        copy_bandwidth,
+        interleaved_seconds,
+        machine,
+        standard_mesh,
+        vtk_polydata,
+    )
+    from benchmarks.corner_normals import CREASE, vtk_case
 except ImportError:
-    from common import SHARED_MESHES, copy_bandwidth, interleaved_seconds, machine, standard_mesh
+    from common import SHARED_MESHES, copy_bandwidth, interleaved_seconds, machine, standard_mesh, vtk_polydata
+    from corner_normals import CREASE, vtk_case
 
-CREASE = 30.0
 VTK_FILTER = "VTK vtkTriangleMeshPointNormals, filter alone"
-
-
-def vtk_polydata(vertices: np.ndarray, faces: np.ndarray):
-    """VTK polydata of the mesh (float32 points, int64 connectivity)."""
-    import vtk
-    from vtk.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
-
-    points = vtk.vtkPoints()
-    points.SetData(numpy_to_vtk(np.ascontiguousarray(vertices, np.float32), deep=True))
-    cells = vtk.vtkCellArray()
-    offsets = numpy_to_vtkIdTypeArray(np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64), deep=True)
-    cells.SetData(offsets, numpy_to_vtkIdTypeArray(np.ascontiguousarray(faces, np.int64).ravel(), deep=True))
-    poly = vtk.vtkPolyData()
-    poly.SetPoints(points)
-    poly.SetPolys(cells)
-    return poly
 
 
 def vtk_cases(vertices: np.ndarray, faces: np.ndarray) -> dict:
     """VTK's point-normal filter alone and with its polydata built from numpy,
-    and vtkPolyDataNormals splitting at CREASE (corner normals, fan rule)."""
+    and vtkPolyDataNormals splitting at CREASE (benchmarks/corner_normals.py's
+    case: corner normals, fan rule)."""
     try:
         import vtk
         from vtk.util.numpy_support import vtk_to_numpy
@@ -76,25 +69,10 @@ def vtk_cases(vertices: np.ndarray, faces: np.ndarray) -> dict:
         fresh.Update()
         return vtk_to_numpy(fresh.GetOutput().GetPointData().GetNormals())
 
-    split = vtk.vtkPolyDataNormals()
-    split.SetInputData(poly)
-    split.SetFeatureAngle(CREASE)
-    split.SplittingOn()
-    split.ConsistencyOff()
-    split.AutoOrientNormalsOff()
-    split.ComputeCellNormalsOff()
-
-    def splitting():
-        poly.Modified()
-        split.Update()
-        output = split.GetOutput()
-        normals = vtk_to_numpy(output.GetPointData().GetNormals())
-        return normals[vtk_to_numpy(output.GetPolys().GetConnectivityArray())]
-
     return {
         VTK_FILTER: filter_alone,
         "VTK vtkTriangleMeshPointNormals, polydata from numpy": from_numpy,
-        "VTK vtkPolyDataNormals splitting (corner normals)": splitting,
+        "VTK vtkPolyDataNormals splitting (corner normals)": vtk_case(vertices, faces),
     }
 
 

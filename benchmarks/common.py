@@ -45,6 +45,23 @@ def standard_mesh(name: str) -> tuple[str, np.ndarray, np.ndarray]:
     return label, vertices, faces
 
 
+def vtk_polydata(vertices: np.ndarray, faces: np.ndarray):
+    """VTK polydata of a mesh (float32 points, int64 connectivity), as the
+    benchmarks hand it to VTK's filters; ImportError without vtk."""
+    import vtk
+    from vtk.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
+
+    points = vtk.vtkPoints()
+    points.SetData(numpy_to_vtk(np.ascontiguousarray(vertices, np.float32), deep=True))
+    cells = vtk.vtkCellArray()
+    offsets = numpy_to_vtkIdTypeArray(np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64), deep=True)
+    cells.SetData(offsets, numpy_to_vtkIdTypeArray(np.ascontiguousarray(faces, np.int64).ravel(), deep=True))
+    poly = vtk.vtkPolyData()
+    poly.SetPoints(points)
+    poly.SetPolys(cells)
+    return poly
+
+
 def time_call(fn, *, min_reps: int = 5, max_reps: int = 50, budget_s: float = 2.0, warmup: int = 1) -> dict:
     """Median and min wall time (ms) of fn() over repetitions after warm-ups."""
     for _ in range(warmup):

@@ -30,9 +30,9 @@ from clnormals.backends.opencl import default_queue
 from clnormals.backends.opencl.device_topology import shared_workspace
 
 try:  # the script runs from anywhere
-    from benchmarks.common import STANDARD_SIZES, copy_bandwidth, machine, standard_mesh, time_call
+    from benchmarks.common import STANDARD_SIZES, copy_bandwidth, machine, standard_mesh, time_call, vtk_polydata
 except ImportError:
-    from common import STANDARD_SIZES, copy_bandwidth, machine, standard_mesh, time_call
+    from common import STANDARD_SIZES, copy_bandwidth, machine, standard_mesh, time_call, vtk_polydata
 
 import importlib
 
@@ -77,18 +77,10 @@ def vtk_case(vertices, faces):
     uniform weights), returning per-corner normals."""
     try:
         import vtk
-        from vtk.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray, vtk_to_numpy
+        from vtk.util.numpy_support import vtk_to_numpy
     except ImportError:
         return None
-    points = vtk.vtkPoints()
-    points.SetData(numpy_to_vtk(vertices.astype(np.float32), deep=True))
-    cells = vtk.vtkCellArray()
-    offsets = numpy_to_vtkIdTypeArray(np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64), deep=True)
-    connectivity = numpy_to_vtkIdTypeArray(faces.astype(np.int64).ravel(), deep=True)
-    cells.SetData(offsets, connectivity)
-    poly = vtk.vtkPolyData()
-    poly.SetPoints(points)
-    poly.SetPolys(cells)
+    poly = vtk_polydata(vertices, faces)
     split = vtk.vtkPolyDataNormals()
     split.SetInputData(poly)
     split.SetFeatureAngle(CREASE)

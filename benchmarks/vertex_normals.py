@@ -29,9 +29,17 @@ from clnormals.backends.opencl.device_topology import shared_workspace
 from clnormals.backends.opencl.vertex_normals import enqueue_vertex_normals
 
 try:  # the script runs from anywhere
-    from benchmarks.common import STANDARD_SIZES, copy_bandwidth, floor_bytes, machine, standard_mesh, time_call
+    from benchmarks.common import (
+        STANDARD_SIZES,
+        copy_bandwidth,
+        floor_bytes,
+        machine,
+        standard_mesh,
+        time_call,
+        vtk_polydata,
+    )
 except ImportError:
-    from common import STANDARD_SIZES, copy_bandwidth, floor_bytes, machine, standard_mesh, time_call
+    from common import STANDARD_SIZES, copy_bandwidth, floor_bytes, machine, standard_mesh, time_call, vtk_polydata
 
 
 def peers(vertices: np.ndarray, faces: np.ndarray, slow_budget: float) -> dict:
@@ -49,17 +57,8 @@ def peers(vertices: np.ndarray, faces: np.ndarray, slow_budget: float) -> dict:
     found["trimesh vertex_normals (angle)"] = trimesh_normals
     try:
         import vtk
-        from vtk.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
 
-        points = vtk.vtkPoints()
-        points.SetData(numpy_to_vtk(vertices.astype(np.float32), deep=True))
-        cells = vtk.vtkCellArray()
-        offsets = numpy_to_vtkIdTypeArray(np.arange(0, 3 * len(faces) + 1, 3, dtype=np.int64), deep=True)
-        connectivity = numpy_to_vtkIdTypeArray(faces.astype(np.int64).ravel(), deep=True)
-        cells.SetData(offsets, connectivity)
-        poly = vtk.vtkPolyData()
-        poly.SetPoints(points)
-        poly.SetPolys(cells)
+        poly = vtk_polydata(vertices, faces)
         normals_filter = vtk.vtkTriangleMeshPointNormals()
         normals_filter.SetInputData(poly)
 

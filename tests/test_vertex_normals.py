@@ -320,7 +320,8 @@ def test_one_shot_reads_any_integer_faces_with_the_same_bits(weighting, queue):
     vertices, faces = procedural_mesh(30000, seed=8)
     expected = clnormals.vertex_normals(vertices, faces.astype(np.int32), weighting=weighting, queue=queue)
     assert_matches_reference(expected, vertices, faces, weighting)
-    for dtype in (np.int64, np.uint32, np.int16 if len(vertices) < 2**15 else np.int64):
+    assert len(vertices) < 2**16
+    for dtype in (np.int64, np.uint32, np.uint16):
         again = clnormals.vertex_normals(vertices, faces.astype(dtype), weighting=weighting, queue=queue)
         assert again.tobytes() == expected.tobytes()
     strided = np.asfortranarray(faces)

@@ -35,9 +35,10 @@ class OpenCL:
         checked here).  "auto": "fused" for a Topology; for raw faces
         "stream" where the device runs it (a CPU), else "gather"."""
         raw = not isinstance(topology, Topology)
-        if method == "auto":
-            streams = raw and vertex_stream.stream_count(self.queue.device, vertices.shape[0])
-            method = "stream" if streams else ("gather" if raw else "fused")
+        if method == "auto" and not raw:
+            method = "fused"
+        elif method == "auto":
+            method = "stream" if vertex_stream.stream_count(self.queue.device, vertices.shape[0]) else "gather"
         if method == "stream":
             faces = topology if raw else topology.faces
             return vertex_stream.vertex_normals_stream(vertices, faces, weighting, queue=self.queue, out=out)

@@ -165,7 +165,10 @@ class HostOutput:
         self.array = array
         self.zero_copy = shares_host_memory(queue.device)
         flags = cl.mem_flags.READ_WRITE  # some kernels finish rows in a second pass
-        if self.zero_copy:
+        self.empty = array.nbytes == 0
+        if self.empty:  # nothing to hand over; a valid kernel argument all the same
+            self.buffer = cl.Buffer(queue.context, flags, 16)
+        elif self.zero_copy:
             self.buffer = cl.Buffer(queue.context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=array)
         else:
             self.buffer = cl.Buffer(queue.context, flags, max(array.nbytes, 16))
@@ -175,6 +178,8 @@ class HostOutput:
         host array.  Returns ``(event, publish)``: once ``event`` is complete,
         ``publish()`` (once) completes the hand-over and the array is final."""
         queue, array = self.queue, self.array
+        if self.empty:
+            return cl.enqueue_marker(queue, wait_for=events), _nothing
         if not self.zero_copy:
             return cl.enqueue_copy(queue, array, self.buffer, wait_for=events, is_blocking=False), _nothing
         mapped, event = cl.enqueue_map_buffer(
@@ -193,7 +198,7 @@ class HostOutput:
         event, publish = self.finish(events)
         event.wait()
         publish()
-        if self.zero_copy:
+        if self.zero_copy and not self.empty:
             self.queue.finish()  # the unmap too, before the caller may drop the buffer's memory
         return self.array
 

@@ -57,8 +57,9 @@ class TopologyConstants:
             topology_build.build_vertex_layout(queue, self.topology)
 
 
-_VERTEX_LAYOUT = frozenset({"csr_offsets", "csr_corners", "slots", "overflow_offsets", "overflow", "overflow_vertices"})
-_VERTEX_LAYOUT |= {"row_slot"}  # from the corner ranks
+_VERTEX_LAYOUT = frozenset(
+    {"csr_offsets", "csr_corners", "slots", "overflow_offsets", "overflow", "overflow_vertices", "row_slot"}
+)  # row_slot: from the corner ranks
 _CORNER_LINKS = frozenset({"corner_links", "slot_links"})
 
 
