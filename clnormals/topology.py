@@ -140,27 +140,31 @@ class Topology:
         """Whether the CSR and the fused layout exist yet (they are lazy)."""
         return "_csr" in self.__dict__ and "_pairs" in self.__dict__
 
-    def set_vertex_layout(self, csr_offsets, csr_corners, corner_ranks, slots, overflow_offsets, overflow) -> None:
-        """Take the CSR, the corner ranks and the fused layout from a faster
+    def set_vertex_layout(self, csr_offsets, csr_corners, corner_slots, slots, overflow_offsets, overflow) -> None:
+        """Take the CSR, the corners' row slots and the fused layout from a faster
         builder (the OpenCL backend's counting sort on the device) instead of
         computing them here.  They must be exactly the arrays this class
-        computes (int32; shapes as the properties document): tests compare
-        them element for element."""
+        computes (int32, but ``corner_slots``: (3F,) uint8, each internal
+        corner's position in its CSR row clipped at 255; other shapes as the
+        properties document): tests compare them element for element."""
         n_vertices, n_corners = self.n_vertices, 3 * self.n_faces
         expected = {
             "csr_offsets": (csr_offsets, (n_vertices + 1,)),
             "csr_corners": (csr_corners, (n_corners,)),
-            "corner_ranks": (corner_ranks, (n_corners,)),
             "slots": (slots, (SLOTS * n_vertices, 2)),
             "overflow_offsets": (overflow_offsets, (n_vertices + 1,)),
         }
         for name, (array, shape) in expected.items():
             if array.dtype != np.int32 or array.shape != shape:
                 raise ValueError(f"{name}: expected int32 {shape}; found {array.dtype} {array.shape}")
+        if corner_slots.dtype != np.uint8 or corner_slots.shape != (n_corners,):
+            raise ValueError(
+                f"corner_slots: expected uint8 ({n_corners},); found {corner_slots.dtype} {corner_slots.shape}"
+            )
         if overflow.dtype != np.int32 or overflow.shape != (int(overflow_offsets[-1]), 2):
             raise ValueError(f"overflow: expected int32 ({int(overflow_offsets[-1])}, 2); found {overflow.shape}")
         self.__dict__["_csr"] = (_frozen(csr_offsets), _frozen(csr_corners))
-        self.__dict__["_corner_ranks"] = _frozen(corner_ranks)
+        self.__dict__["_corner_slots"] = _frozen(corner_slots)
         self.__dict__["_pairs"] = (_frozen(slots), _frozen(overflow_offsets), _frozen(overflow))
 
     @property
@@ -271,14 +275,19 @@ class Topology:
         return ranks
 
     @cached_property
+    def _corner_slots(self) -> np.ndarray:
+        """(3F,) uint8 position of each internal corner in its CSR row, clipped at 255."""
+        return _frozen(np.minimum(self._corner_ranks, 255).astype(np.uint8))
+
+    @cached_property
     def _rows(self) -> tuple[np.ndarray, np.ndarray]:
-        ranks = self._corner_ranks.reshape(-1, 3)
+        slots = self._corner_slots
         if self.reorder is None:  # internal faces are the caller's
-            row_slot = np.minimum(ranks, 255).astype(np.uint8)
+            row_slot = slots
             row_vertex = self.faces.ravel()
         else:
             row_slot = np.empty((self.n_faces, 3), dtype=np.uint8)
-            row_slot[self.face_order] = np.minimum(ranks, 255)
+            row_slot[self.face_order] = slots.reshape(-1, 3)
             row_vertex = self.rank[self.faces].ravel()
         return _frozen(row_vertex), _frozen(row_slot.ravel())
 

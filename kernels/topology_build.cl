@@ -76,7 +76,7 @@ __kernel void stream_bases(__global int *counts, __global int *degrees, __global
  * in/out   bases             (CLN_STREAMS * V) int, from stream_bases
  *                            (advanced past this stream's corners)
  * outputs  corners           (3F,) int, c at offsets[v] + r
- *          ranks             (3F,) int, r at c
+ *          corner_slots      (3F,) uchar, min(r, 255) at c
  *          slots             (CLN_SLOTS * V * 2) int, the pair (j, k) of
  *                            the face rotated to (v, j, k), at row r * V + v
  *                            when r < CLN_SLOTS
@@ -86,7 +86,7 @@ __kernel void stream_bases(__global int *counts, __global int *degrees, __global
 __kernel void scatter_corners(__global const int *faces, __global const int *offsets,
                               __global const int *overflow_offsets, __global int *bases,
                               // outputs
-                              __global int *corners, __global int *ranks, __global int *slots,
+                              __global int *corners, __global uchar *corner_slots, __global int *slots,
                               __global int *overflow, const int n_faces, const int n_vertices, const int chunk)
 {
     int s = get_global_id(0);
@@ -102,7 +102,7 @@ __kernel void scatter_corners(__global const int *faces, __global const int *off
             int c = 3 * f + k;
             int r = own[v]++;
             corners[offsets[v] + r] = c;
-            ranks[c] = r;
+            corner_slots[c] = (uchar)min(r, 255);
             if (r < CLN_SLOTS) {
                 size_t row = (size_t)r * n_vertices + v;
                 slots[2 * row] = j;
@@ -117,46 +117,56 @@ __kernel void scatter_corners(__global const int *faces, __global const int *off
 }
 
 /* link_corners -- the fan rule's edge adjacency (Topology.corner_links and
- * Topology.slot_links).  One work-item per vertex v (global size may
- * exceed V).  Corner c at v is the tail of the half-edge v -> w (w the
+ * Topology.slot_links) at any vertex; link_slots below is its fast form for
+ * the vertices with at most CLN_SLOTS corners.  One work-item per listed
+ * vertex v (global size may exceed n_listed).  Corner c at v is the tail of the half-edge v -> w (w the
  * face's next vertex); every half-edge u -> v ends at exactly one corner at
  * v, the one whose face's previous vertex is u.  So v's own row tells both
  * directions of each edge {v, w}: when it has exactly two half-edges,
  * v -> w and w -> v, and v != w, c links to the corner at v of the face of
- * w -> v; otherwise to -1.
- * inputs   faces       (F * 3) int
- *          offsets     (V + 1,) int and corners (3F,) int, the CSR
- * outputs  links       (3F,) int, at each corner of v
- *          slot_links  (V,) int: bit pair(s, t) (s < t < CLN_SLOTS) set
- *                      when the corners of ranks s and t link; bit
- *                      CLN_PAIR_BITS when those links connect all of the
- *                      vertex's min(degree, CLN_SLOTS) slots (or there is at
- *                      most one); min(degree, CLN_SLOTS) above it
+ * w -> v; otherwise to -1.  The (next, previous) vertices of v's corners
+ * are its pairs (j, k) in the fused layout: slots, then overflow, read in
+ * rank order (work-item v reads row s * V + v: neighbours read neighbours).
+ * inputs   vertices          (n_listed,) int, the vertices to link
+ *          offsets           (V + 1,) int and corners (3F,) int, the CSR
+ *          slots             (CLN_SLOTS * V * 2) int, overflow_offsets
+ *                            (V + 1,) int, overflow (n * 2) int: the pairs
+ *          reach             (2^CLN_PAIR_BITS,) uchar: the slots that the
+ *                            slot pairs of each mask connect to slot 0
+ * outputs  links             (3F,) int, at each corner of v
+ *          slot_links        (V,) int: bit pair(s, t) (s < t < CLN_SLOTS)
+ *                            set when the corners of ranks s and t link;
+ *                            bit CLN_PAIR_BITS when those links connect all
+ *                            of the vertex's min(degree, CLN_SLOTS) slots
+ *                            (or there is at most one); that count above it
  */
 #define CLN_ROW_CACHE 16
 #define CLN_PAIR_BITS (CLN_SLOTS * (CLN_SLOTS - 1) / 2)
 #define CLN_PAIR_BIT(s, t) ((s) * (CLN_SLOTS - 1) - (s) * ((s) - 1) / 2 + (t) - (s) - 1)
-#define CLN_NEXT(corner) ((corner) % 3 == 2 ? (corner) - 2 : (corner) + 1)
-#define CLN_PREVIOUS(corner) ((corner) % 3 == 0 ? (corner) + 2 : (corner) - 1)
 
-__kernel void link_corners(__global const int *faces, __global const int *offsets, __global const int *corners,
+__kernel void link_corners(__global const int *vertices, __global const int *offsets, __global const int *corners,
+                           __global const int *slots, __global const int *overflow_offsets,
+                           __global const int *overflow, __global const uchar *reach,
                            // outputs
-                           __global int *links, __global int *slot_links, const int n_vertices)
+                           __global int *links, __global int *slot_links, const int n_listed, const int n_vertices)
 {
-    int v = get_global_id(0);
-    if (v >= n_vertices)
+    int i = get_global_id(0);
+    if (i >= n_listed)
         return;
+    int v = vertices[i];
     int begin = offsets[v], degree = offsets[v + 1] - begin;
-    /* the next and previous vertex of v's first CLN_ROW_CACHE corners, read
-     * once (the pairwise loop below reads each degree times) */
+    int spill = overflow_offsets[v] - CLN_SLOTS; /* pair of rank r >= CLN_SLOTS at spill + r */
+    /* the pairs of v's first CLN_ROW_CACHE corners, read once (the pairwise
+     * loop below reads each degree times) */
     int nexts[CLN_ROW_CACHE], previous[CLN_ROW_CACHE];
     for (int q = 0; q < min(degree, CLN_ROW_CACHE); ++q) {
-        int d = corners[begin + q];
-        nexts[q] = faces[CLN_NEXT(d)];
-        previous[q] = faces[CLN_PREVIOUS(d)];
+        size_t at = q < CLN_SLOTS ? 2 * ((size_t)q * n_vertices + v) : (size_t)2 * (spill + q);
+        __global const int *pair = q < CLN_SLOTS ? slots : overflow;
+        nexts[q] = pair[at];
+        previous[q] = pair[at + 1];
     }
-#define CLN_NEXT_AT(q) ((q) < CLN_ROW_CACHE ? nexts[q] : faces[CLN_NEXT(corners[begin + (q)])])
-#define CLN_PREVIOUS_AT(q) ((q) < CLN_ROW_CACHE ? previous[q] : faces[CLN_PREVIOUS(corners[begin + (q)])])
+#define CLN_NEXT_AT(q) ((q) < CLN_ROW_CACHE ? nexts[q] : overflow[2 * (spill + (q))])
+#define CLN_PREVIOUS_AT(q) ((q) < CLN_ROW_CACHE ? previous[q] : overflow[2 * (spill + (q)) + 1])
     int mask = 0;
     for (int r = 0; r < degree; ++r) {
         int w = CLN_NEXT_AT(r);
@@ -175,19 +185,57 @@ __kernel void link_corners(__global const int *faces, __global const int *offset
             mask |= 1 << CLN_PAIR_BIT(s, t);
         }
     }
-    /* which slots the links reach from slot 0, in at most CLN_SLOTS steps */
     int used = min(degree, CLN_SLOTS);
-    int reach = 1;
-    for (int step = 0; step < CLN_SLOTS; ++step) {
-        for (int s = 0; s < CLN_SLOTS; ++s) {
-            for (int t = s + 1; t < CLN_SLOTS; ++t) {
-                bool joined = (mask >> CLN_PAIR_BIT(s, t)) & 1;
-                bool either = ((reach >> s) | (reach >> t)) & 1;
-                reach |= joined && either ? (1 << s) | (1 << t) : 0;
-            }
-        }
-    }
     int all_used = (1 << used) - 1;
-    bool connected = used <= 1 || (reach & all_used) == all_used;
+    bool connected = used <= 1 || (reach[mask] & all_used) == all_used;
     slot_links[v] = mask | (connected ? 1 << CLN_PAIR_BITS : 0) | (used << (CLN_PAIR_BITS + 1));
+}
+
+/* link_slots -- link_corners for the vertices with at most CLN_SLOTS
+ * corners (others are left for it): the same rule, on the slot pairs alone,
+ * in fully unrolled loops and with no early return, so that PoCL can
+ * vectorize across work-items (see vertex_normals_fused).  One work-item
+ * per vertex (global size may exceed V; ids past the end redo the last).
+ * Inputs and outputs as link_corners, but no overflow and no list.
+ */
+__kernel void link_slots(__global const int *offsets, __global const int *corners, __global const int *slots,
+                         __global const uchar *reach,
+                         // outputs
+                         __global int *links, __global int *slot_links, const int n_vertices)
+{
+    int id = get_global_id(0);
+    int v = id < n_vertices ? id : n_vertices - 1;
+    int begin = offsets[v], degree = offsets[v + 1] - begin;
+    bool fits = degree <= CLN_SLOTS;
+    int nexts[CLN_SLOTS], previous[CLN_SLOTS];
+#pragma unroll
+    for (int q = 0; q < CLN_SLOTS; ++q) {
+        int at = 2 * (q * n_vertices + v);
+        nexts[q] = slots[at];
+        previous[q] = slots[at + 1];
+    }
+    int mask = 0;
+#pragma unroll
+    for (int r = 0; r < CLN_SLOTS; ++r) {
+        int w = nexts[r];
+        int forward = 0, backward = 0, partner = 0;
+#pragma unroll
+        for (int q = 0; q < CLN_SLOTS; ++q) {
+            bool used = q < degree;
+            forward += used && nexts[q] == w;
+            bool back = used && previous[q] == w;
+            backward += back;
+            partner = back ? q : partner;
+        }
+        bool linked = r < degree && forward == 1 && backward == 1 && v != w;
+        int s = min(r, partner), t = max(r, partner);
+        mask |= linked && partner != r ? 1 << CLN_PAIR_BIT(s, t) : 0;
+        if (fits && r < degree)
+            links[corners[begin + r]] = linked ? corners[begin + partner] : -1;
+    }
+    int used = min(degree, CLN_SLOTS);
+    int all_used = (1 << used) - 1;
+    bool connected = used <= 1 || (reach[mask] & all_used) == all_used;
+    if (fits)
+        slot_links[v] = mask | (connected ? 1 << CLN_PAIR_BITS : 0) | (used << (CLN_PAIR_BITS + 1));
 }

@@ -130,6 +130,8 @@ def poison(queue: cl.CommandQueue, buffer: cl.Buffer, nbytes: int, pattern: np.n
     """With POISON on, fill the first ``nbytes`` of ``buffer`` with NaN bits
     (or ``pattern``) before a kernel writes them."""
     if POISON and nbytes:
+        if nbytes % pattern.nbytes:  # bytes of 0xFF: NaN as floats, -1 as ints, 255 as uint8
+            pattern = np.array([0xFF], np.uint8)
         cl.enqueue_fill_buffer(queue, buffer, pattern, 0, nbytes)
 
 

@@ -14,12 +14,13 @@ the host arrays in place, through buffers.HostOutput).
 
 from __future__ import annotations
 
+import functools
 import threading
 
 import numpy as np
 import pyopencl as cl
 
-from ...topology import SLOTS, Topology
+from ...topology import SLOTS, Topology, _pair_bit
 from . import buffers
 from .programs import kernels
 from .vertex_stream import stream_count
@@ -40,7 +41,7 @@ def _scan(counts: np.ndarray) -> np.ndarray:
 
 
 def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
-    """Compute ``topology``'s CSR, corner ranks and fused layout on the
+    """Compute ``topology``'s CSR, corner row slots and fused layout on the
     device and hand them to it (no-op if it already has them)."""
     with _lock:
         if topology.has_vertex_layout:
@@ -81,7 +82,7 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
         offsets = _scan(degree_of)
         overflow_offsets = _scan(np.maximum(degree_of - SLOTS, 0))
         corners = _output(queue, np.empty(3 * n_faces, np.int32))
-        ranks = _output(queue, np.empty(3 * n_faces, np.int32))
+        corner_slots = _output(queue, np.empty(3 * n_faces, np.uint8))
         overflow = _output(queue, np.empty((int(overflow_offsets[-1]), 2), np.int32))
         scattered = buffers.launch(
             program["scatter_corners"],
@@ -92,7 +93,7 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
             buffers.constant(context, overflow_offsets),
             counts,
             corners.buffer,
-            ranks.buffer,
+            corner_slots.buffer,
             slots.buffer,
             overflow.buffer,
             np.int32(n_faces),
@@ -100,7 +101,7 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
             chunk,
             local_size=(1,),
         )
-        arrays = [output.fetch([scattered]) for output in (corners, ranks, slots, overflow)]
+        arrays = [output.fetch([scattered]) for output in (corners, corner_slots, slots, overflow)]
         topology.set_vertex_layout(offsets, arrays[0], arrays[1], arrays[2], overflow_offsets, arrays[3])
 
 
@@ -119,20 +120,55 @@ def build_corner_links(queue: cl.CommandQueue, topology: Topology) -> None:
             # the vertex layout's program (same defines): no second build
             streams = stream_count(queue.device, n_vertices, 4)
             program = kernels(context, "topology_build.cl", CLN_STREAMS=streams, CLN_SLOTS=SLOTS)
+            constant = functools.partial(buffers.constant, context)
+            csr = (constant(topology.csr_offsets), constant(topology.csr_corners), constant(topology.slots))
+            reach = constant(_reach_table())
+            outputs = (links.buffer, slot_links.buffer)
             linked = buffers.launch(
-                program["link_corners"],
-                queue,
-                n_vertices,
-                buffers.constant(context, topology.internal_faces),
-                buffers.constant(context, topology.csr_offsets),
-                buffers.constant(context, topology.csr_corners),
-                links.buffer,
-                slot_links.buffer,
-                np.int32(n_vertices),
+                program["link_slots"], queue, n_vertices, *csr, reach, *outputs, np.int32(n_vertices)
             )
+            listed = topology.overflow_vertices  # the vertices with more than SLOTS corners
+            if listed.size:
+                linked = buffers.launch(
+                    program["link_corners"],
+                    queue,
+                    listed.size,
+                    constant(listed),
+                    *csr,
+                    constant(topology.overflow_offsets),
+                    constant(topology.overflow),
+                    reach,
+                    *outputs,
+                    np.int32(listed.size),
+                    np.int32(n_vertices),
+                    wait_for=[linked],
+                )
             links.fetch([linked])
             slot_links.fetch([linked])
         topology.set_corner_links(links.array, slot_links.array)
+
+
+_REACH: np.ndarray | None = None
+
+
+def _reach_table() -> np.ndarray:
+    """(2^15,) uint8: for each mask of slot pairs (bit ``_pair_bit(s, t)``
+    for s < t < SLOTS, as in Topology.slot_links), the slots connected to
+    slot 0.  Five sweeps over the 15 pairs, vectorized over all masks (a
+    path between six slots has at most five links); made once (~15 ms)."""
+    global _REACH
+    if _REACH is None:
+        masks = np.arange(1 << (SLOTS * (SLOTS - 1) // 2), dtype=np.int64)
+        reach = np.ones_like(masks)
+        pairs = [(s, t) for s in range(SLOTS) for t in range(s + 1, SLOTS)]
+        for _ in range(SLOTS - 1):
+            for s, t in pairs:
+                joined = (masks >> _pair_bit(s, t)) & 1
+                touches = ((reach >> s) | (reach >> t)) & 1
+                reach |= (joined & touches) * ((1 << s) | (1 << t))
+        _REACH = reach.astype(np.uint8)
+        _REACH.flags.writeable = False
+    return _REACH
 
 
 def _output(queue: cl.CommandQueue, array: np.ndarray) -> buffers.HostOutput:
