@@ -69,22 +69,34 @@ def diagnose(vertices, faces=None) -> Diagnosis:
     vertices, faces = validate.split_mesh(vertices, faces, "faces")
     vertices = validate.vertices(vertices).astype(np.float64)
     faces = validate.faces(faces, len(vertices)).astype(np.int64)
-    corners = vertices[faces]
-    area = np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    p0, p1, p2 = (np.take(vertices, faces[:, k], axis=0) for k in range(3))  # ~4x faster than vertices[...] here
+    a, b = p1 - p0, p2 - p0
+    # the cross product's components, written out (np.cross was ~3x slower here);
+    # zero exactly when the face has zero area
+    cross_x = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    cross_y = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    cross_z = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    zero_area = (cross_x == 0) & (cross_y == 0) & (cross_z == 0)
     repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 2] == faces[:, 0])
-    degenerate = np.flatnonzero(repeated | (area == 0))
+    degenerate = np.flatnonzero(repeated | zero_area)
     used = np.zeros(len(vertices), bool)
     used[faces.ravel()] = True
     isolated = np.flatnonzero(~used)
     # directed edges of the faces that are not repeated-index triangles
     proper = faces[~repeated]
-    heads, tails = proper.ravel(), np.roll(proper, -1, axis=1).ravel()
+    heads, tails = proper.ravel(), proper[:, [1, 2, 0]].ravel()
     low, high = np.minimum(heads, tails), np.maximum(heads, tails)
-    forward = heads < tails
-    keys = low * max(1, len(vertices)) + high
-    unique, inverse, count = np.unique(keys, return_inverse=True, return_counts=True)
-    forward_count = np.bincount(inverse, weights=forward, minlength=len(unique))
-    edges = np.column_stack([unique // max(1, len(vertices)), unique % max(1, len(vertices))]).astype(np.int64)
+    # one sort of (edge key, direction bit): runs of equal edge keys are the
+    # edges, the bits in a run its forward half-edges (~3x faster here than
+    # np.unique with its inverse)
+    n = max(1, len(vertices))
+    keys = np.sort((low * n + high) * 2 + (heads < tails))
+    edge_keys = keys >> 1
+    starts = np.flatnonzero(np.r_[True, edge_keys[1:] != edge_keys[:-1]]) if keys.size else np.zeros(0, np.int64)
+    count = np.diff(np.r_[starts, keys.size])
+    forward_count = np.add.reduceat(keys & 1, starts) if keys.size else np.zeros(0, np.int64)
+    unique = edge_keys[starts]
+    edges = np.column_stack([unique // n, unique % n]).astype(np.int64)
     two = count == 2
     inconsistent = two & (forward_count != 1)
     return Diagnosis(
