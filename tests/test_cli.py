@@ -246,3 +246,24 @@ def test_preview_lights_the_outside_of_a_closed_mesh():
 def test_info_runs(capsys):
     code, out, _ = run(["info"], capsys)
     assert code == 0 and "kernel folder" in out and "default device" in out
+
+
+def test_diagnose_edges_match_a_plain_count():
+    # an independent count of each undirected edge and its directions
+    from collections import Counter
+
+    rng = np.random.default_rng(17)
+    vertices = rng.normal(size=(30, 3))
+    faces = np.concatenate([rng.integers(0, 30, (120, 3)), [[1, 2, 3], [3, 2, 1], [1, 2, 3]]])
+    report = clnormals.diagnose(vertices, faces)
+    proper = [f for f in faces.tolist() if len(set(f)) == 3]
+    directed = Counter((f[k], f[(k + 1) % 3]) for f in proper for k in range(3))
+    undirected = Counter()
+    for (a, b), n in directed.items():
+        undirected[min(a, b), max(a, b)] += n
+    boundary = sorted(e for e, n in undirected.items() if n == 1)
+    non_manifold = sorted(e for e, n in undirected.items() if n > 2)
+    inconsistent = sorted(e for e, n in undirected.items() if n == 2 and directed[e] != 1)
+    assert report.boundary_edges.tolist() == [list(e) for e in boundary]
+    assert report.non_manifold_edges.tolist() == [list(e) for e in non_manifold]
+    assert report.inconsistent_edges.tolist() == [list(e) for e in inconsistent]
