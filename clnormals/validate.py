@@ -240,9 +240,11 @@ def faces(value, n_vertices: int, name: str = "faces") -> np.ndarray:
     if not 0 <= n_vertices <= MAX_VERTICES:
         raise ValueError(f"n_vertices must be in [0, {MAX_VERTICES}]; found {n_vertices}")
     array = face_array(value, name)
-    # two whole-array reductions (~6x faster than a per-element mask here);
-    # the offending faces are located only on failure
-    if array.size and not (int(array.min()) >= 0 and int(array.max()) < n_vertices):
+    # one whole-array reduction: the largest index read as unsigned, where
+    # negatives wrap past every valid index (a per-element mask costs ~6x
+    # more here); the offending faces are located only on failure
+    unsigned = array.view(np.dtype(f"u{array.itemsize}"))
+    if array.size and int(unsigned.max()) >= n_vertices:
         bad = ((array < 0) | (array >= n_vertices)).any(axis=1)
         face = int(np.argmax(bad))
         raise ValueError(
