@@ -59,7 +59,7 @@ def load(path) -> LoadedMesh:
     faces = np.asarray(loaded.faces, np.int64)
     vertices = np.asarray(loaded.vertices, np.float64)
     notes = []
-    polygons = _polygons(path, suffix)
+    polygons = _polygons(path, suffix, len(faces))
     if polygons:
         notes.append(f"{polygons:,} faces with more than 3 sides were triangulated")
     soup = suffix == ".stl" or (
@@ -68,16 +68,22 @@ def load(path) -> LoadedMesh:
     return LoadedMesh(vertices, faces, soup, notes)
 
 
-_OBJ_POLYGON = re.compile(rb"^f[ \t]+\S+[ \t]+\S+[ \t]+\S+[ \t]+[^\s#]", re.MULTILINE)
-"""A face line of four or more vertices (a comment after three does not count)."""
+_OBJ_POLYGON = re.compile(rb"\nf[ \t]+\S+[ \t]+\S+[ \t]+\S+[ \t]+[^\s#]")
+"""A face line of four or more vertices, after a newline (a comment after
+three does not count)."""
 
 
-def _polygons(path: Path, suffix: str) -> int:
+def _polygons(path: Path, suffix: str, n_triangles: int) -> int:
     """How many faces of a text OBJ or OFF file have more than 3 vertices
-    (trimesh triangulates them silently)."""
+    (trimesh triangulates them silently into ``n_triangles`` in all)."""
     try:
-        if suffix == ".obj":  # one regular-expression scan (a line loop cost ~0.14 s for the bunny)
-            return len(_OBJ_POLYGON.findall(Path(path).read_bytes()))
+        if suffix == ".obj":
+            data = b"\n" + Path(path).read_bytes()
+            # as many face lines as triangles: none had more sides (two byte
+            # counts, ~3 ms for the bunny); else one scan for them (~40 ms)
+            if data.count(b"\nf ") + data.count(b"\nf\t") == n_triangles:
+                return 0
+            return len(_OBJ_POLYGON.findall(data))
         if suffix == ".off":
             words = Path(path).read_text(encoding="utf-8", errors="replace").split()
             if not words or not words[0].endswith("OFF"):
