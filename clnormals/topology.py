@@ -323,8 +323,10 @@ class Topology:
         result = np.zeros(self.n_vertices, dtype=np.int64)
         np.bitwise_or.at(result, owner, bits)
         used = np.minimum(np.diff(self.csr_offsets), SLOTS).astype(np.int64)
-        # bit 15: the links connect all used slots (looked up by mask and count)
-        result |= _slots_connected()[result | used << 15].astype(np.int64) << 15
+        # bit 15: the links connect all used slots (the slots reached from slot 0, looked up by mask)
+        everything = (np.int64(1) << used) - 1
+        connected = (used <= 1) | ((slot_reach()[result] & everything) == everything)
+        result |= connected.astype(np.int64) << 15
         result |= used << 16
         return _frozen(result.astype(np.int32))
 
@@ -374,31 +376,27 @@ def _pair_bit(s: int, t: int) -> int:
     return s * 5 - s * (s - 1) // 2 + t - s - 1
 
 
-_CONNECTED: np.ndarray | None = None
+_REACH: np.ndarray | None = None
 
 
-def _slots_connected() -> np.ndarray:
-    """(2**18,) bool: for a 15-bit slot-pair mask plus ``used << 15`` (used in
-    0..6), whether the pairs connect slots 0..used-1 (True for used <= 1).
-    Computed once, vectorized over all keys: transitive closure by squaring
-    the reachability relation three times (paths of up to 8 >= 5 links)."""
-    global _CONNECTED
-    if _CONNECTED is None:
-        keys = np.arange(1 << 18, dtype=np.int64)
-        mask, used = keys & 0x7FFF, keys >> 15
-        rows = [np.full(keys.size, 1 << s, dtype=np.int64) for s in range(SLOTS)]
-        for s in range(SLOTS):
-            for t in range(s + 1, SLOTS):
-                linked = (mask >> _pair_bit(s, t)) & 1
-                rows[s] |= linked << t
-                rows[t] |= linked << s
-        for _ in range(3):
-            rows = [
-                row | np.bitwise_or.reduce([((row >> t) & 1) * rows[t] for t in range(SLOTS)], axis=0) for row in rows
-            ]
-        everything = (np.int64(1) << used) - 1
-        _CONNECTED = ((rows[0] & everything) == everything) | (used <= 1)
-    return _CONNECTED
+def slot_reach() -> np.ndarray:
+    """(2**15,) uint8: for each mask of slot pairs (bit ``_pair_bit(s, t)``
+    for s < t < SLOTS, as in ``Topology.slot_links``), the slots connected
+    to slot 0, as bits.  Five sweeps over the 15 pairs (a path between six
+    slots has at most five links), vectorized over all masks; made once
+    (~15 ms), read-only, and shared with the device build."""
+    global _REACH
+    if _REACH is None:
+        masks = np.arange(1 << (SLOTS * (SLOTS - 1) // 2), dtype=np.int64)
+        reach = np.ones_like(masks)
+        pairs = [(s, t) for s in range(SLOTS) for t in range(s + 1, SLOTS)]
+        for _ in range(SLOTS - 1):
+            for s, t in pairs:
+                joined = (masks >> _pair_bit(s, t)) & 1
+                touches = ((reach >> s) | (reach >> t)) & 1
+                reach |= (joined & touches) * ((1 << s) | (1 << t))
+        _REACH = _frozen(reach.astype(np.uint8))
+    return _REACH
 
 
 def reorder_mesh(vertices, faces=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -122,8 +122,9 @@ def test_device_build_is_used_by_the_kernels(queue, monkeypatch):
     def host_build(*args, **kwargs):
         raise AssertionError("the host built a layout the device should have")
 
+    topology_module.slot_reach()  # the lookup table both builds share, made before the spies go in
     monkeypatch.setattr(topology_module.scipy.sparse, "csr_matrix", host_build)
-    monkeypatch.setattr(topology_module, "_slots_connected", host_build)
+    monkeypatch.setattr(topology_module, "_pair_bit", host_build)  # used by the host's slot_links only
     clnormals.corner_normals(vertices, topology, rule="fan", queue=queue)
     clnormals.vertex_normals(vertices, topology, method="fused", queue=queue)
     assert topology.has_vertex_layout and topology.has_corner_links

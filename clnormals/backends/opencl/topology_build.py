@@ -5,7 +5,8 @@ A counting sort of the corners by vertex in face streams, as the one-shot
 kernel streams (vertex_stream.stream_count): per-stream counts, their
 per-vertex prefix, one host scan of the degrees, then a scatter that places
 every corner in the CSR, the fused layout's slots and the overflow rows at
-once; the fan rule's edge adjacency is a per-corner pass over that CSR.  The
+once; the fan rule's edge adjacency is a per-vertex pass over the slot
+pairs (connectivity looked up in ``topology.slot_reach``).  The
 arrays are handed to the Topology (``set_vertex_layout``,
 ``set_corner_links``), which would otherwise compute the same ones itself.
 Only on devices that run streams and share host memory (the kernels write
@@ -20,7 +21,7 @@ import threading
 import numpy as np
 import pyopencl as cl
 
-from ...topology import SLOTS, Topology, _pair_bit
+from ...topology import SLOTS, Topology, slot_reach
 from . import buffers
 from .programs import kernels
 from .vertex_stream import stream_count
@@ -122,7 +123,7 @@ def build_corner_links(queue: cl.CommandQueue, topology: Topology) -> None:
             program = kernels(context, "topology_build.cl", CLN_STREAMS=streams, CLN_SLOTS=SLOTS)
             constant = functools.partial(buffers.constant, context)
             csr = (constant(topology.csr_offsets), constant(topology.csr_corners), constant(topology.slots))
-            reach = constant(_reach_table())
+            reach = constant(slot_reach())
             outputs = (links.buffer, slot_links.buffer)
             linked = buffers.launch(
                 program["link_slots"], queue, n_vertices, *csr, reach, *outputs, np.int32(n_vertices)
@@ -146,29 +147,6 @@ def build_corner_links(queue: cl.CommandQueue, topology: Topology) -> None:
             links.fetch([linked])
             slot_links.fetch([linked])
         topology.set_corner_links(links.array, slot_links.array)
-
-
-_REACH: np.ndarray | None = None
-
-
-def _reach_table() -> np.ndarray:
-    """(2^15,) uint8: for each mask of slot pairs (bit ``_pair_bit(s, t)``
-    for s < t < SLOTS, as in Topology.slot_links), the slots connected to
-    slot 0.  Five sweeps over the 15 pairs, vectorized over all masks (a
-    path between six slots has at most five links); made once (~15 ms)."""
-    global _REACH
-    if _REACH is None:
-        masks = np.arange(1 << (SLOTS * (SLOTS - 1) // 2), dtype=np.int64)
-        reach = np.ones_like(masks)
-        pairs = [(s, t) for s in range(SLOTS) for t in range(s + 1, SLOTS)]
-        for _ in range(SLOTS - 1):
-            for s, t in pairs:
-                joined = (masks >> _pair_bit(s, t)) & 1
-                touches = ((reach >> s) | (reach >> t)) & 1
-                reach |= (joined & touches) * ((1 << s) | (1 << t))
-        _REACH = reach.astype(np.uint8)
-        _REACH.flags.writeable = False
-    return _REACH
 
 
 def _output(queue: cl.CommandQueue, array: np.ndarray) -> buffers.HostOutput:
