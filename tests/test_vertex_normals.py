@@ -27,7 +27,15 @@ from .helpers import (
 )
 
 WEIGHTINGS = clnormals.WEIGHTINGS
-LAYOUTS = [("fused", None), ("fused", "rcm"), ("gather", None), ("gather", "rcm"), ("stream", None)]
+LAYOUTS = [
+    ("clusters", None),
+    ("clusters", "rcm"),
+    ("fused", None),
+    ("fused", "rcm"),
+    ("gather", None),
+    ("gather", "rcm"),
+    ("stream", None),
+]
 
 
 def opencl_normals(vertices, faces, weighting, method="fused", reorder=None, queue=None):
@@ -212,7 +220,7 @@ def test_auto_method_picks_by_argument(queue, monkeypatch):
     clnormals.vertex_normals(vertices, faces, queue=queue)
     clnormals.vertex_normals(vertices, clnormals.Topology(faces, len(vertices)), queue=queue)
     one_shot = "stream" if vertex_stream.stream_count(queue.device, len(vertices)) else "gather"
-    assert used == [one_shot, "fused"]
+    assert used == [one_shot, "auto"]  # a Topology's "auto" is resolved per call: test_clusters
 
 
 @pytest.mark.parametrize("far", [1e3, 1e5])
@@ -222,8 +230,8 @@ def test_sliver_triangles(far, weighting, queue):
     vertices = np.array([[0, 0, 0], [0, 0, 1], [23, 65.94922, far]], np.float32)
     faces = [[2, 1, 0]]
     expected = specification.vertex_normals(vertices.astype(np.float64), faces, weighting)
-    # the face kernel uses the two shortest edges: exact to float32 precision
-    for method in ("gather", "stream"):
+    # the face, stream and cluster kernels use the two shortest edges: exact to float32 precision
+    for method in ("gather", "stream", "clusters"):
         robust = opencl_normals(vertices, faces, weighting, method, None, queue)
         assert_directions_agree(robust, expected, 1e-4)
     # the fused kernel uses each corner's own edges: within its documented

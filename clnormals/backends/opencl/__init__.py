@@ -32,12 +32,11 @@ class OpenCL:
 
     def vertex_normals(self, vertices, topology, weighting="area", *, method="auto", out=None) -> np.ndarray:
         """``topology``: a Topology, or raw (F, 3) int32/int64 faces (range
-        checked here).  "auto": "fused" for a Topology; for raw faces
+        checked here).  "auto": for a Topology "fused" on its first call and
+        "clusters" after (vertex_normals.vertex_normals); for raw faces
         "stream" where the device runs it (a CPU), else "gather"."""
         raw = not isinstance(topology, Topology)
-        if method == "auto" and not raw:
-            method = "fused"
-        elif method == "auto":
+        if method == "auto" and raw:
             method = "stream" if vertex_stream.stream_count(self.queue.device, vertices.shape[0]) else "gather"
         if method == "stream":
             faces = topology if raw else topology.faces

@@ -1,7 +1,8 @@
 """Device state of a Topology, owned by the OpenCL backend.
 
 * ``TopologyConstants``: the Topology's arrays on one context, uploaded once
-  each on first use and shared by every caller.  Kept in a cache of this
+  each on first use and shared by every caller, and its cluster layout
+  (clusters.py), built once.  Kept in a cache of this
   module keyed weakly on the Topology (a Topology knows nothing of devices;
   its entries go when it does).
 * ``Workspace``: one caller's scratch buffers on those constants, with the
@@ -19,7 +20,7 @@ import numpy as np
 import pyopencl as cl
 
 from ...topology import Topology
-from . import buffers, topology_build
+from . import buffers, clusters, topology_build
 from .programs import kernels
 
 
@@ -31,6 +32,31 @@ class TopologyConstants:
         self.context = context
         self._buffers: dict[str, cl.Buffer] = {}
         self._lock = threading.Lock()
+        self._clusters: clusters.ClusterLayout | None = None
+        self._automatic_calls = 0
+
+    def clusters(self) -> clusters.ClusterLayout | None:
+        """The cluster layout, if built."""
+        return self._clusters
+
+    def build_clusters(self, queue: cl.CommandQueue, vertices: np.ndarray, weighting: str) -> clusters.ClusterLayout:
+        """The cluster layout, built on first request with ``vertices``
+        ((V, 3) float32, caller order) giving the locality order."""
+        csr = self["csr_offsets"], self["csr_corners"]  # noqa: F841 (the CSR, built on the device where it can be)
+        with self._lock:
+            if self._clusters is None:
+                group = clusters.group_size(self.context, weighting)
+                self._clusters = clusters.build(queue, self.topology, vertices, group)
+            return self._clusters
+
+    def prefers_clusters(self) -> bool:
+        """For ``method="auto"``: whether this call should use the cluster
+        layout.  It is built on the second such call: by then the Topology
+        is being reused, and the first call (often the only one) did not pay
+        for a layout it would not use again."""
+        with self._lock:
+            self._automatic_calls += 1
+            return self._clusters is not None or self._automatic_calls >= 2
 
     def __getitem__(self, name: str) -> cl.Buffer:
         """The topology array ``name`` (e.g. "order", "slots"), uploaded on

@@ -97,6 +97,8 @@ class Frames:
             keep = frame  # held by the slot until this frame's commands finish
             # on a shared-memory device a buffer over the caller's array (~30 us, no pass over the data)
             positions, reads = buffers.upload(queue, frame, slot.positions)
+        if self._needs_clusters():
+            self._build_clusters(vertices if device_input else frame)
         normals, value, finish = self._result(target)
         event, finish = finish(self._enqueue(positions, normals, reads))
         slot.busy, slot.hold = [event], (keep, positions, normals, value)
@@ -120,10 +122,23 @@ class Frames:
         if isinstance(self.topology, Grid):
             return enqueue_grid_normals(queue, self.topology, positions, normals, **options)
         if self.crease_angle is None:
-            return enqueue_vertex_normals(queue, self.workspace, positions, normals, method="fused", **options)
+            return enqueue_vertex_normals(queue, self.workspace, positions, normals, method="clusters", **options)
         return enqueue_corner_normals(
             queue, self.workspace, positions, normals, crease_angle=self.crease_angle, rule=self.rule, **options
         )
+
+    def _needs_clusters(self) -> bool:
+        """Vertex normals of a Topology run on its cluster layout, built at
+        the first frame (its positions give the locality order)."""
+        if self.workspace is None or self.crease_angle is not None:
+            return False
+        return self.workspace.constants.clusters() is None
+
+    def _build_clusters(self, frame) -> None:
+        if isinstance(frame, cl_array.Array):
+            frame = frame.get(self.queue)  # once per Topology and context: the layout is kept
+        vertices = np.ascontiguousarray(frame, np.float32).reshape(-1, 3)
+        self.workspace.constants.build_clusters(self.queue, vertices, self.weighting)
 
     def _check_device_frame(self, vertices: cl_array.Array) -> cl_array.Array:
         if vertices.dtype != np.float32:

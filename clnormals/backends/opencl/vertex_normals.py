@@ -8,8 +8,8 @@ import pyopencl as cl
 
 from ...topology import SLOTS, Topology
 from ...validate import WEIGHTINGS
-from . import buffers
-from .device_topology import Workspace, compute_once
+from . import buffers, clusters
+from .device_topology import Workspace, compute_once, constants_of
 from .face_normals import corner_weight_arguments, enqueue_face_normals
 from .programs import kernels
 
@@ -38,14 +38,24 @@ def enqueue_vertex_normals(
 
     positions : (V * 3) float32 packed, caller order (device buffer)
     normals : (V * 3) float32 packed, caller order (device buffer, output)
-    method : "fused" (one kernel over per-vertex face pairs) or "gather"
-        (the face kernel, then a CSR gather)
+    method : "clusters" (the cluster layout, which must have been built:
+        TopologyConstants.build_clusters), "rows" (the same sums, the same
+        bits, from the CSR alone), "fused" (one kernel over per-vertex face
+        pairs) or "gather" (the face kernel, then a CSR gather)
     Returns the events to wait for.  The caller holds ``workspace.lock``
     until they complete.
     """
     topology = workspace.topology
     n_vertices, n_faces = topology.n_vertices, topology.n_faces
     constants = workspace.constants
+    if method == "clusters":
+        layout = constants.clusters()
+        if layout is None:
+            raise RuntimeError("the cluster layout is built first (TopologyConstants.build_clusters)")
+        buffers.poison(queue, normals, 12 * n_vertices)
+        return clusters.enqueue_vertex_normals(
+            queue, layout, positions, normals, weighting=weighting, wait_for=wait_for
+        )
     internal, packed, wait = workspace.to_internal(queue, positions, wait_for)
     buffers.poison(queue, normals, 12 * n_vertices)
     internal_normals = workspace.internal_output(queue, normals, 12)  # poisoned too when separate
@@ -75,6 +85,19 @@ def enqueue_vertex_normals(
                 np.int32(n_overflow_vertices),
                 wait_for=[event],
             )
+    elif method == "rows":
+        event = buffers.launch(
+            clusters.rows_kernel(queue.context, weighting, packed),
+            queue,
+            n_vertices,
+            internal,
+            constants["csr_offsets"],
+            constants["csr_corners"],
+            constants["internal_faces"],
+            internal_normals,
+            np.int32(n_vertices),
+            wait_for=wait,
+        )
     elif method == "gather":
         face_normals = workspace.scratch("face_normals", 12 * n_faces)
         face_areas = workspace.scratch("face_areas", 4 * n_faces)
@@ -106,7 +129,7 @@ def enqueue_vertex_normals(
             wait_for=[event],
         )
     else:
-        raise ValueError(f"method must be 'fused' or 'gather'; found {method!r}")
+        raise ValueError(f"method must be 'clusters', 'rows', 'fused' or 'gather'; found {method!r}")
     return workspace.from_internal(queue, internal_normals, normals, [event])
 
 
@@ -126,8 +149,10 @@ def vertex_normals(
     vertices : (V, 3) float32, validated, V == topology.n_vertices
     topology : Topology
     weighting : one of WEIGHTINGS
-    method : "fused" or "gather" ("auto" means "fused"; "stream" is
-        vertex_stream's)
+    method : "clusters", "fused" or "gather"; "auto": "clusters" from the
+        second such call with ``topology`` on this context on (its layout is
+        built then), before that "rows", which gives the same bits without
+        a layout; "stream" is vertex_stream's
     out : (V, 3) float32 C-contiguous array to write, validated; or None
 
     Returns
@@ -138,7 +163,11 @@ def vertex_normals(
     result = np.empty((n_vertices, 3), np.float32) if out is None else out
     if n_vertices == 0:
         return result
-    method = "fused" if method == "auto" else method
+    constants = constants_of(topology, queue.context)
+    if method == "auto":
+        method = "clusters" if constants.prefers_clusters() else "rows"
+    if method == "clusters":
+        constants.build_clusters(queue, vertices, weighting)
 
     def enqueue(workspace, positions, normals, wait_for):
         return enqueue_vertex_normals(

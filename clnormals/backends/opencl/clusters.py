@@ -1,0 +1,292 @@
+"""OpenCL: vertex normals over clusters (kernels/cluster_build.cl,
+kernels/vertex_normals_clusters.cl; docs/algorithms.md, "Clusters").
+
+A cluster is up to ``group`` vertices that sit together in space (a range
+of their Morton order) with the triangles touching them and a table of the
+vertices those triangles use (<= TABLE, so 8-bit local ids).  One
+work-group per cluster gathers the table's positions into local memory
+once, computes each triangle's terms once, and sums them per owned vertex
+in the vertex's CSR order; the few vertices whose 1-ring alone passes the
+limits are summed by a per-vertex kernel with the same terms in the same
+order.  So the result is independent of the cut: the same bits whatever
+the positions the layout was built from.
+
+The layout is built on the device from the Topology's vertex -> corner CSR
+in rounds: every candidate cluster is built into a fixed-size slot; those
+past a limit are cut in two and built again, a single vertex past them is
+listed.  The host then packs the slots of the clusters that fit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyopencl as cl
+
+from ...topology import Topology
+from ...validate import WEIGHTINGS
+from . import buffers
+from .programs import kernels
+
+TABLE = 256
+"""Most vertices a cluster's triangles may touch: local ids are 8-bit."""
+TRIANGLES = 512
+"""Most triangles of a cluster (local memory: 12 B each, 24 B for the
+angle and max weightings, so ~15 KB a group with the table)."""
+HASH = 512
+"""The build's private hash table of halo vertices (a power of two >= 2 TABLE)."""
+GROUP = 128
+"""Preferred owned vertices per cluster (the work-group size); measured
+against 64 in ../shared/notes/clusters-prototype.md."""
+
+
+@dataclass
+class ClusterLayout:
+    """A Topology's cluster layout on one context (device buffers).
+
+    ranges : (C, 2) int32, each cluster's owned [start, end) in the sequence
+    table_offsets, triangle_offsets : (C + 1,) int32
+    table : caller vertex ids, a cluster's owned vertices then its halo
+    triangles : uint32, three 8-bit local corner ids per triangle
+    entry_offsets : (V + 1,) int32 by sequence index; entries uint16
+    listed* : the vertices no cluster takes, with their faces in caller ids
+    """
+
+    group: int
+    n_clusters: int
+    n_listed: int
+    buffers: dict[str, cl.Buffer]
+    sizes: dict[str, int]  # element counts, for tests and docs/performance.md
+
+
+def morton_sequence(positions: np.ndarray) -> np.ndarray:
+    """(V,) int32: the indices of ``positions`` ((V, 3) float32) in Morton
+    (Z-curve) order of a 1024^3 grid over their bounding box, ties by index."""
+    n = positions.shape[0]
+    if n == 0:
+        return np.zeros(0, np.int32)
+    axes = np.array(positions.T, np.float64)  # (3, V): reductions along rows are fast (along columns ~50x slower)
+    low = axes.min(axis=1, keepdims=True)
+    extent = float((axes.max(axis=1, keepdims=True) - low).max())
+    axes -= low
+    axes *= 1023.0 / extent if extent > 0 else 0.0
+    cells = np.minimum(axes, 1023.0).astype(np.uint32)
+    code = _spread_bits(cells[0]) | (_spread_bits(cells[1]) << 1) | (_spread_bits(cells[2]) << 2)
+    # one sort of (code, index) as uint64: ~4x faster than an argsort here
+    keys = (code.astype(np.uint64) << np.uint64(32)) | np.arange(n, dtype=np.uint64)
+    return np.sort(keys).astype(np.uint32).view(np.int32)
+
+
+def _spread_bits(x: np.ndarray) -> np.ndarray:
+    """10-bit integers with two zero bits inserted after every bit."""
+    x = (x | (x << 16)) & 0x030000FF
+    x = (x | (x << 8)) & 0x0300F00F
+    x = (x | (x << 4)) & 0x030C30C3
+    return (x | (x << 2)) & 0x09249249
+
+
+def _scan(counts: np.ndarray) -> np.ndarray:
+    offsets = np.zeros(counts.size + 1, np.int32)
+    np.cumsum(counts, out=offsets[1:])
+    return offsets
+
+
+def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, group: int) -> ClusterLayout:
+    """The cluster layout of ``topology`` on ``queue``'s context, its
+    clusters cut from the Morton order of ``positions`` ((V, 3) float32,
+    caller order: only their locality matters) into ranges of ``group``."""
+    context = queue.context
+    n_vertices = topology.n_vertices
+    order = topology.order  # internal -> caller
+    sequence = morton_sequence(positions[order] if topology.is_reordered else positions)
+    position_in = np.empty(n_vertices, np.int32)
+    position_in[sequence] = np.arange(n_vertices, dtype=np.int32)
+    csr_offsets, csr_corners = topology.csr_offsets, topology.csr_corners
+    faces = topology.internal_faces
+    entry_offsets = _scan(np.diff(csr_offsets)[sequence])
+    constant = lambda array: buffers.constant(context, array)  # noqa: E731
+    shared = [constant(a) for a in (sequence, position_in, csr_offsets, csr_corners, faces, entry_offsets)]
+    n_entries = int(entry_offsets[-1])
+    entries = cl.Buffer(context, cl.mem_flags.READ_WRITE, max(2 * n_entries, 16))
+    buffers.poison(queue, entries, 2 * n_entries)
+    corner_triangle = cl.Buffer(context, cl.mem_flags.READ_WRITE, max(2 * csr_corners.size, 16))
+    program = kernels(context, "cluster_build.cl", CLN_TABLE=TABLE, CLN_TRIANGLES=TRIANGLES, CLN_HASH=HASH)
+
+    starts = np.arange(0, n_vertices, group, dtype=np.int32)
+    candidates = np.stack([starts, np.minimum(starts + group, n_vertices)], axis=1).astype(np.int32)
+    fitting = [
+        (
+            candidates[:0],
+            np.zeros((0, 2), np.int32),
+            np.zeros((0, TABLE), np.int32),
+            np.zeros((0, TRIANGLES), np.uint32),
+        )
+    ]
+    listed = [np.zeros(0, np.int32)]
+    while len(candidates):
+        n = len(candidates)
+        sizes = _output(queue, np.empty((n, 2), np.int32))
+        table = _output(queue, np.empty((n, TABLE), np.int32))
+        triangles = _output(queue, np.empty((n, TRIANGLES), np.uint32))
+        built = buffers.launch(
+            program["build_clusters"],
+            queue,
+            n,
+            constant(candidates),
+            *shared,
+            sizes.buffer,
+            table.buffer,
+            triangles.buffer,
+            entries,
+            corner_triangle,
+            np.int32(n),
+        )
+        fits = sizes.fetch([built])[:, 0] >= 0
+        table.fetch([built])
+        triangles.fetch([built])
+        fitting.append((candidates[fits], sizes.array[fits], table.array[fits], triangles.array[fits]))
+        failed = candidates[~fits]
+        single = failed[:, 1] - failed[:, 0] == 1
+        listed.append(failed[single, 0])
+        failed = failed[~single]
+        middle = (failed[:, 0] + failed[:, 1]) // 2
+        candidates = np.concatenate(
+            [np.stack([failed[:, 0], middle], axis=1), np.stack([middle, failed[:, 1]], axis=1)]
+        ).astype(np.int32)
+
+    ranges = np.concatenate([f[0] for f in fitting])
+    by_start = np.argsort(ranges[:, 0], kind="stable")
+    ranges = np.ascontiguousarray(ranges[by_start])
+    sizes = np.concatenate([f[1] for f in fitting])[by_start]
+    table = _pack([f[2] for f in fitting], by_start, sizes[:, 0])
+    triangles = _pack([f[3] for f in fitting], by_start, sizes[:, 1])
+    if topology.is_reordered:
+        table = order[table]
+    layout_buffers = {
+        "ranges": constant(ranges),
+        "table_offsets": constant(_scan(sizes[:, 0])),
+        "table": constant(table),
+        "triangle_offsets": constant(_scan(sizes[:, 1])),
+        "triangles": constant(triangles),
+        "entry_offsets": shared[5],
+        "entries": entries,
+    }
+    listed_vertices = sequence[np.concatenate(listed)]
+    layout_buffers.update(_listed_buffers(context, topology, listed_vertices))
+    return ClusterLayout(
+        group=group,
+        n_clusters=len(ranges),
+        n_listed=len(listed_vertices),
+        buffers=layout_buffers,
+        sizes={"table": table.size, "triangles": triangles.size, "entries": n_entries},
+    )
+
+
+def _pack(slots: list[np.ndarray], by_start: np.ndarray, used: np.ndarray) -> np.ndarray:
+    """The first ``used[i]`` elements of each row of the rows of ``slots``
+    (in ``by_start`` order), one after the other."""
+    rows = np.concatenate(slots)[by_start]
+    return np.ascontiguousarray(rows[np.arange(rows.shape[1]) < used[:, None]])
+
+
+def _listed_buffers(context: cl.Context, topology: Topology, listed: np.ndarray) -> dict[str, cl.Buffer]:
+    """The rows of the listed (internal) vertices: caller ids, CSR row
+    offsets, each corner's face in caller ids and which corner it is."""
+    csr_offsets, csr_corners = topology.csr_offsets, topology.csr_corners
+    starts, ends = csr_offsets[listed], csr_offsets[listed + 1]
+    corners = np.concatenate([csr_corners[s:e] for s, e in zip(starts, ends, strict=True)] or [np.zeros(0, np.int32)])
+    order = topology.order
+    faces = topology.internal_faces[corners // 3]
+    if topology.is_reordered:
+        faces, listed = order[faces], order[listed]
+    constant = lambda array: buffers.constant(context, array)  # noqa: E731
+    return {
+        "listed": constant(listed.astype(np.int32)),
+        "listed_offsets": constant(_scan(ends - starts)),
+        "listed_faces": constant(np.ascontiguousarray(faces, np.int32)),
+        "listed_corners": constant((corners % 3).astype(np.uint8)),
+    }
+
+
+def _output(queue: cl.CommandQueue, array: np.ndarray) -> buffers.HostOutput:
+    output = buffers.HostOutput(queue, array)
+    buffers.poison(queue, output.buffer, array.nbytes)
+    return output
+
+
+def _program(context: cl.Context, weighting: str, packed_positions: bool = True) -> dict[str, cl.Kernel]:
+    return kernels(
+        context,
+        "vertex_normals_clusters.cl",
+        CLN_WEIGHTING=WEIGHTINGS.index(weighting),
+        CLN_TABLE=TABLE,
+        CLN_TRIANGLES=TRIANGLES,
+        CLN_PACKED_POSITIONS=int(packed_positions),
+    )
+
+
+def rows_kernel(context: cl.Context, weighting: str, packed_positions: bool) -> cl.Kernel:
+    """vertex_normals_rows: the cluster kernels' sums from the CSR alone."""
+    return _program(context, weighting, packed_positions)["vertex_normals_rows"]
+
+
+def group_size(context: cl.Context, weighting: str) -> int:
+    """Owned vertices per cluster on ``context``'s device: GROUP, or the
+    largest power of two the kernel and device allow below it."""
+    kernel = _program(context, weighting)["vertex_normals_clusters"]
+    return buffers.fitting_local_size(kernel, context.devices[0], GROUP)
+
+
+def enqueue_vertex_normals(
+    queue: cl.CommandQueue,
+    layout: ClusterLayout,
+    positions: cl.Buffer,
+    normals: cl.Buffer,
+    *,
+    weighting: str,
+    wait_for=None,
+) -> list[cl.Event]:
+    """Enqueue the cluster kernels: ``positions`` (V * 3) float32 in, caller
+    order, to ``normals`` (V * 3) float32, caller order (every row written).
+    Returns the events to wait for."""
+    program = _program(queue.context, weighting)
+    b = layout.buffers
+    events = list(wait_for or [])
+    done = []
+    if layout.n_clusters:
+        done.append(
+            buffers.launch(
+                program["vertex_normals_clusters"],
+                queue,
+                (layout.n_clusters * layout.group,),
+                positions,
+                b["ranges"],
+                b["table_offsets"],
+                b["table"],
+                b["triangle_offsets"],
+                b["triangles"],
+                b["entry_offsets"],
+                b["entries"],
+                normals,
+                local_size=(layout.group,),
+                wait_for=events or None,
+            )
+        )
+    if layout.n_listed:
+        done.append(
+            buffers.launch(
+                program["vertex_normals_listed"],
+                queue,
+                layout.n_listed,
+                positions,
+                b["listed"],
+                b["listed_offsets"],
+                b["listed_faces"],
+                b["listed_corners"],
+                normals,
+                np.int32(layout.n_listed),
+                wait_for=events or None,
+            )
+        )
+    return done or events

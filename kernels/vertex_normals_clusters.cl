@@ -1,0 +1,254 @@
+/* vertex_normals_clusters -- smooth per-vertex normals over the cluster
+ * layout (cluster_build.cl; docs/algorithms.md, "Clusters"): each
+ * triangle's terms computed once per cluster in local memory, then summed
+ * per vertex.
+ *
+ * Every vertex sums its faces' terms in its CSR order (increasing corner
+ * id) and every term is computed by cln_triangle_terms from the face's own
+ * corners in their order, so the result does not depend on how the
+ * vertices were cut into clusters (or which kernel took a vertex): the
+ * same input always gives the same bits.
+ *
+ * vertex_normals_rows computes the same sums with no layout but the CSR
+ * (one work-item per vertex, each face's terms recomputed at each corner):
+ * the same bits again, for a Topology's first call, before the layout is
+ * worth building.
+ *
+ * Defines: CLN_WEIGHTING (clnormals.h); CLN_TABLE and CLN_TRIANGLES, the
+ * limits the layout was built with; CLN_PACKED_POSITIONS (clnormals.h), the
+ * layout of vertex_normals_rows' positions.
+ *
+ * A vertex with no contributing face gets (0, 0, 0); every other vertex a
+ * unit vector.
+ */
+#ifndef CLN_WEIGHTING
+#error "define CLN_WEIGHTING (0 uniform, 1 area, 2 angle, 3 max)"
+#endif
+#ifndef CLN_TABLE
+#error "define CLN_TABLE (the most table entries of a cluster, <= 256)"
+#endif
+#ifndef CLN_TRIANGLES
+#error "define CLN_TRIANGLES (the most triangles of a cluster)"
+#endif
+
+#ifndef CLN_PACKED_POSITIONS
+#error "define CLN_PACKED_POSITIONS (1: packed float xyz, 0: float4)"
+#endif
+
+#define CLN_CORNER_WEIGHTED (CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX)
+
+/* c = a x b, and on a sliver (sin of the angle between a and b below 0.1)
+ * the same from the face's two shortest edges (cln_stable_cross: exact to
+ * float32 precision where the plain product loses ~eps / sin of direction).
+ * The test costs ~10% of the cluster kernel on PoCL 3.0; the stable product
+ * for every face, ~25% (its selects compile to branches in scalar code). */
+CLN_INLINE void cln_guarded_cross(float3 a, float3 b, float *cx, float *cy, float *cz)
+{
+    cln_cross(a.x, a.y, a.z, b.x, b.y, b.z, cx, cy, cz);
+    if (*cx * *cx + *cy * *cy + *cz * *cz < 0.01f * dot(a, a) * dot(b, b))
+        cln_stable_cross(a.x, a.y, a.z, b.x, b.y, b.z, cx, cy, cz);
+}
+
+#if CLN_WEIGHTING == CLN_ANGLE
+/* cln_atan2_nonneg on three lanes at once, with vector selects: these
+ * kernels run scalar code, where the scalar form's selects became branches
+ * (1.4x slower over a whole cluster kernel, measured). */
+CLN_INLINE float3 cln_atan2_nonneg3(float3 y, float3 x)
+{
+    float3 ax = fabs(x);
+    int3 steep = isgreater(y, ax);
+    float3 hi = select(ax, y, steep), lo = select(y, ax, steep);
+    float3 t = select((float3)(0.0f), lo / hi, isgreater(hi, (float3)(0.0f))); /* in [0, 1] */
+    int3 above_pi8 = isgreater(t, (float3)(0.41421356f));
+    float3 u = select(t, (t - 1.0f) / (t + 1.0f), above_pi8);
+    float3 z = u * u;
+    float3 r = (((8.05374449538e-2f * z - 1.38776856032e-1f) * z + 1.99777106478e-1f) * z - 3.33329491539e-1f) * z * u
+               + u;
+    r += select((float3)(0.0f), (float3)(0.78539816f), above_pi8);
+    r = select(r, 1.57079633f - r, steep);
+    return select(r, 3.14159265f - r, isless(x, (float3)(0.0f)));
+}
+#endif
+
+/* The terms of triangle (p0, p1, p2): the vector u (c = (p1 - p0) x
+ * (p2 - p0) for area, else c / |c|, or 0 for a zero-area face) and, for the
+ * angle and max weightings, the weight w_k of each corner, so that corner k
+ * adds w_k u (docs/algorithms.md). */
+CLN_INLINE void cln_triangle_terms(float3 p0, float3 p1, float3 p2, float *ux, float *uy, float *uz, float3 *w)
+{
+    float cx, cy, cz;
+    cln_guarded_cross(p1 - p0, p2 - p0, &cx, &cy, &cz);
+#if CLN_WEIGHTING == CLN_AREA
+    *ux = cx;
+    *uy = cy;
+    *uz = cz;
+    *w = (float3)(1.0f);
+#else
+    float cc = cx * cx + cy * cy + cz * cz;
+    float inv_len_c = cln_inv_length(cc);
+    *ux = cx * inv_len_c;
+    *uy = cy * inv_len_c;
+    *uz = cz * inv_len_c;
+#if CLN_WEIGHTING == CLN_ANGLE
+    float3 e01 = p1 - p0, e12 = p2 - p1, e20 = p0 - p2; /* corner k's edges: a = e[k], b = -e[k+2] */
+    float3 dots = -(float3)(dot(e01, e20), dot(e12, e01), dot(e20, e12));
+    *w = inv_len_c > 0.0f ? cln_atan2_nonneg3((float3)(cc * inv_len_c), dots) : (float3)(0.0f);
+#elif CLN_WEIGHTING == CLN_MAX
+    *w = inv_len_c > 0.0f ? cln_face_corner_weights(p0, p1, p2, cc * inv_len_c) : (float3)(0.0f);
+#else
+    *w = (float3)(1.0f);
+#endif
+#endif
+}
+
+/* s += w u, one corner's term (the only way terms are added) */
+CLN_INLINE void cln_add_term(float ux, float uy, float uz, float w, float *sx, float *sy, float *sz)
+{
+#if CLN_CORNER_WEIGHTED
+    *sx += w * ux;
+    *sy += w * uy;
+    *sz += w * uz;
+#else
+    *sx += ux;
+    *sy += uy;
+    *sz += uz;
+#endif
+}
+
+/* vertex_normals_clusters -- one work-group per cluster, one work-item per
+ * owned vertex (local size >= the largest cluster's owned count; the layout
+ * is cut to the group size the host runs).
+ * inputs   positions         (V * 3) float, caller order, packed
+ *          ranges            (n_clusters,) int2, [start, end) of the owned
+ *                            vertices in the sequence
+ *          table_offsets     (n_clusters + 1,) int
+ *          table             caller vertex ids: a cluster's owned vertices,
+ *                            then its halo (<= CLN_TABLE per cluster)
+ *          triangle_offsets  (n_clusters + 1,) int (<= CLN_TRIANGLES each)
+ *          triangles         (uint) three 8-bit local corner ids
+ *          entry_offsets     (V + 1,) int, by sequence index
+ *          entries           (ushort) t << 2 | k per corner of each owned vertex
+ * outputs  normals           (V * 3) float, caller order: every owned vertex
+ */
+__kernel void vertex_normals_clusters(__global const float *positions, __global const int2 *ranges,
+                                      __global const int *table_offsets, __global const int *table,
+                                      __global const int *triangle_offsets, __global const uint *triangles,
+                                      __global const int *entry_offsets, __global const ushort *entries,
+                                      // outputs
+                                      __global float *normals)
+{
+    __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];
+    __local float ux[CLN_TRIANGLES], uy[CLN_TRIANGLES], uz[CLN_TRIANGLES];
+#if CLN_CORNER_WEIGHTED
+    __local float weights[3 * CLN_TRIANGLES];
+#endif
+    int c = get_group_id(0), l = get_local_id(0), group = get_local_size(0);
+    int table_start = table_offsets[c], n_table = table_offsets[c + 1] - table_start;
+    for (int i = l; i < n_table; i += group) {
+        int g = table[table_start + i];
+        px[i] = positions[3 * g];
+        py[i] = positions[3 * g + 1];
+        pz[i] = positions[3 * g + 2];
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    int triangle_start = triangle_offsets[c], n_triangles = triangle_offsets[c + 1] - triangle_start;
+    for (int t = l; t < n_triangles; t += group) {
+        uint packed = triangles[triangle_start + t];
+        uint i0 = packed & 255u, i1 = (packed >> 8) & 255u, i2 = (packed >> 16) & 255u;
+        float3 p0 = (float3)(px[i0], py[i0], pz[i0]), p1 = (float3)(px[i1], py[i1], pz[i1]),
+               p2 = (float3)(px[i2], py[i2], pz[i2]);
+        float x, y, z;
+        float3 w;
+        cln_triangle_terms(p0, p1, p2, &x, &y, &z, &w);
+        ux[t] = x;
+        uy[t] = y;
+        uz[t] = z;
+#if CLN_CORNER_WEIGHTED
+        weights[3 * t] = w.x;
+        weights[3 * t + 1] = w.y;
+        weights[3 * t + 2] = w.z;
+#endif
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    int2 range = ranges[c];
+    if (l < range.y - range.x) {
+        int i = range.x + l;
+        int end = entry_offsets[i + 1];
+        float sx = 0.0f, sy = 0.0f, sz = 0.0f;
+        for (int e = entry_offsets[i]; e < end; ++e) {
+            uint entry = entries[e];
+            uint t = entry >> 2;
+#if CLN_CORNER_WEIGHTED
+            float w = weights[3 * t + (entry & 3u)];
+#else
+            float w = 1.0f;
+#endif
+            cln_add_term(ux[t], uy[t], uz[t], w, &sx, &sy, &sz);
+        }
+        cln_store_unit(sx, sy, sz, table[table_start + l], normals);
+    }
+}
+
+/* vertex_normals_listed -- the vertices no cluster takes (a 1-ring past a
+ * cluster's limits), with the same terms in the same order.
+ * One work-item per listed vertex (global size may exceed n_listed).
+ * inputs   positions       (V * 3) float, caller order, packed
+ *          listed          (n_listed,) int, caller ids
+ *          listed_offsets  (n_listed + 1,) int, row starts into the corners
+ *          listed_faces    (n_corners * 3) int, the face of each corner, caller ids
+ *          listed_corners  (n_corners,) uchar, which corner of it the vertex is
+ * outputs  normals         (V * 3) float, caller order: the listed vertices
+ */
+__kernel void vertex_normals_listed(__global const float *positions, __global const int *listed,
+                                    __global const int *listed_offsets, __global const int *listed_faces,
+                                    __global const uchar *listed_corners,
+                                    // outputs
+                                    __global float *normals, const int n_listed)
+{
+    int i = get_global_id(0);
+    if (i >= n_listed)
+        return;
+    float sx = 0.0f, sy = 0.0f, sz = 0.0f;
+    int end = listed_offsets[i + 1];
+    for (int e = listed_offsets[i]; e < end; ++e) {
+        int f0 = listed_faces[3 * e], f1 = listed_faces[3 * e + 1], f2 = listed_faces[3 * e + 2];
+        float3 p0 = vload3(f0, positions), p1 = vload3(f1, positions), p2 = vload3(f2, positions);
+        float ux, uy, uz;
+        float3 w;
+        cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
+        uchar k = listed_corners[e];
+        cln_add_term(ux, uy, uz, k == 0 ? w.x : (k == 1 ? w.y : w.z), &sx, &sy, &sz);
+    }
+    cln_store_unit(sx, sy, sz, listed[i], normals);
+}
+
+/* vertex_normals_rows -- every vertex from its CSR row, with the terms and
+ * the order of the cluster kernels (so the same bits).
+ * One work-item per internal vertex v (global size may exceed n_vertices).
+ * inputs   positions    internal order, layout per CLN_PACKED_POSITIONS
+ *          csr_offsets  (V + 1,) int, csr_corners (3F,) int: f * 3 + k
+ *          faces        (3F,) int, internal faces, packed
+ * outputs  normals      (V * 3) float, internal order
+ */
+__kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *csr_offsets,
+                                  __global const int *csr_corners, __global const int *faces,
+                                  // outputs
+                                  __global float *normals, const int n_vertices)
+{
+    int v = get_global_id(0);
+    if (v >= n_vertices)
+        return;
+    float sx = 0.0f, sy = 0.0f, sz = 0.0f;
+    int end = csr_offsets[v + 1];
+    for (int e = csr_offsets[v]; e < end; ++e) {
+        int corner = csr_corners[e];
+        int f = corner / 3, k = corner - 3 * f;
+        float3 p0 = CLN_POSITION(positions, faces[3 * f]), p1 = CLN_POSITION(positions, faces[3 * f + 1]),
+               p2 = CLN_POSITION(positions, faces[3 * f + 2]);
+        float ux, uy, uz;
+        float3 w;
+        cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
+        cln_add_term(ux, uy, uz, k == 0 ? w.x : (k == 1 ? w.y : w.z), &sx, &sy, &sz);
+    }
+    cln_store_unit(sx, sy, sz, v, normals);
+}

@@ -1,0 +1,170 @@
+"""The cluster layout (backends/opencl/clusters.py): its invariants, read
+back from the device; results independent of how the mesh was cut; the
+vertices no cluster takes; and "auto", whose first call (no layout) and
+later calls (the layout) give the same bits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+import pytest
+import trimesh
+
+import clnormals
+from clnormals.backends.opencl import clusters
+from clnormals.backends.opencl.device_topology import constants_of
+
+from .helpers import REAL_MESHES, assert_matches_reference, load_real_mesh, procedural_mesh
+
+WEIGHTINGS = clnormals.WEIGHTINGS
+
+
+def _read(queue, buffer: cl.Buffer, dtype, count: int) -> np.ndarray:
+    array = np.empty(count, dtype)
+    if count:
+        cl.enqueue_copy(queue, array, buffer)
+    return array
+
+
+def _layout_arrays(queue, layout: clusters.ClusterLayout, n_vertices: int) -> dict[str, np.ndarray]:
+    b, n = layout.buffers, layout.n_clusters
+    arrays = {
+        "ranges": _read(queue, b["ranges"], np.int32, 2 * n).reshape(-1, 2),
+        "table_offsets": _read(queue, b["table_offsets"], np.int32, n + 1),
+        "triangle_offsets": _read(queue, b["triangle_offsets"], np.int32, n + 1),
+        "entry_offsets": _read(queue, b["entry_offsets"], np.int32, n_vertices + 1),
+        "listed": _read(queue, b["listed"], np.int32, layout.n_listed),
+    }
+    arrays["table"] = _read(queue, b["table"], np.int32, int(arrays["table_offsets"][-1]))
+    arrays["triangles"] = _read(queue, b["triangles"], np.uint32, int(arrays["triangle_offsets"][-1]))
+    arrays["entries"] = _read(queue, b["entries"], np.uint16, int(arrays["entry_offsets"][-1]))
+    return arrays
+
+
+def _check_layout(queue, vertices, faces, reorder=None, group=None):
+    """Build a layout and check every invariant the kernels rely on."""
+    faces = np.asarray(faces, np.int32)
+    topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
+    group = group or clusters.group_size(queue.context, "area")
+    layout = clusters.build(queue, topology, vertices, group)
+    a = _layout_arrays(queue, layout, len(vertices))
+    faces_at = [[] for _ in range(len(vertices))]  # (face, corner) of each vertex, caller ids, face order
+    for f, face in enumerate(faces):
+        for k, v in enumerate(face):
+            faces_at[v].append((f, k))
+    seen = np.zeros(len(vertices), np.int64)
+    seen[a["listed"]] += 1
+    for c, (start, end) in enumerate(a["ranges"]):
+        owned = end - start
+        assert 1 <= owned <= group
+        table = a["table"][a["table_offsets"][c] : a["table_offsets"][c + 1]]
+        assert owned <= table.size <= clusters.TABLE and np.unique(table).size == table.size
+        triangles = a["triangles"][a["triangle_offsets"][c] : a["triangle_offsets"][c + 1]]
+        assert triangles.size <= clusters.TRIANGLES and np.all(triangles >> 24 == 0)
+        corners = np.stack([(triangles >> (8 * j)) & 255 for j in range(3)], axis=1).astype(np.int64)
+        assert np.all(corners < table.size)
+        cluster_faces = table[corners]
+        # the triangles are exactly the distinct faces touching an owned vertex, corners in order
+        owned_vertices = table[:owned]
+        touching = sorted({f for v in owned_vertices for f, _ in faces_at[v]})
+        assert sorted(map(tuple, cluster_faces)) == sorted(map(tuple, faces[touching]))
+        seen[owned_vertices] += 1
+        for local, v in enumerate(owned_vertices):
+            i = start + local
+            entries = a["entries"][a["entry_offsets"][i] : a["entry_offsets"][i + 1]]
+            assert entries.size == len(faces_at[v])
+            t, k = entries >> 2, entries & 3
+            assert np.all(t < triangles.size) and np.all(cluster_faces[t, k] == v)
+            # in the vertex's CSR order: increasing internal face
+            if not topology.is_reordered:
+                matched = [np.flatnonzero((faces == cluster_faces[ti]).all(axis=1))[0] for ti in t]
+                assert matched == sorted(matched)
+    assert np.all(seen == 1), "every vertex owned by exactly one cluster or listed"
+    return layout
+
+
+@pytest.mark.parametrize("reorder", [None, "rcm"])
+def test_layout_invariants_on_procedural_meshes(reorder, queue):
+    vertices, faces = procedural_mesh(700, seed=3)
+    _check_layout(queue, vertices, faces, reorder)
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    _check_layout(queue, sphere.vertices.astype(np.float32), sphere.faces, reorder, group=16)
+
+
+def test_layout_invariants_on_a_real_mesh(queue):
+    mesh = load_real_mesh("fandisk.obj")
+    _check_layout(queue, np.asarray(mesh.vertices, np.float32), mesh.faces)
+
+
+def _fan(n_rim: int) -> tuple[np.ndarray, np.ndarray]:
+    """A cone: a centre vertex with n_rim faces (its 1-ring passes any cluster's table)."""
+    angles = np.linspace(0, 2 * np.pi, n_rim, endpoint=False)
+    rim = np.stack([np.cos(angles), np.sin(angles), 0.3 * np.sin(5 * angles)], axis=1)
+    vertices = np.vstack([[0, 0, 1], rim]).astype(np.float32)
+    faces = np.array([[0, 1 + i, 1 + (i + 1) % n_rim] for i in range(n_rim)], np.int32)
+    return vertices, faces
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_a_vertex_past_the_limits_is_listed(weighting, queue):
+    vertices, faces = _fan(600)
+    layout = _check_layout(queue, vertices, faces)
+    assert layout.n_listed >= 1
+    topology = clnormals.Topology(faces, len(vertices))
+    normals = clnormals.vertex_normals(vertices, topology, weighting=weighting, method="clusters", queue=queue)
+    assert_matches_reference(normals, vertices, faces, weighting)
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_results_do_not_depend_on_the_cut(weighting, queue):
+    """Each vertex sums its faces' terms in its own CSR order, so the cut
+    (group size, and the positions the locality order came from) leaves
+    every bit the same."""
+    mesh = load_real_mesh("spot.obj") if "spot.obj" in REAL_MESHES else trimesh.creation.icosphere(subdivisions=4)
+    vertices, faces = np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces)
+    results = []
+    rng = np.random.default_rng(7)
+    for group, locality in [(None, vertices), (16, vertices), (None, rng.standard_normal(vertices.shape))]:
+        topology = clnormals.Topology(faces, len(vertices))
+        constants = constants_of(topology, queue.context)
+        group = group or clusters.group_size(queue.context, weighting)
+        constants._clusters = clusters.build(queue, topology, locality.astype(np.float32), group)
+        results.append(
+            clnormals.vertex_normals(vertices, topology, weighting=weighting, method="clusters", queue=queue)
+        )
+    assert all(np.array_equal(results[0], r) for r in results[1:])
+    assert_matches_reference(results[0], vertices, faces, weighting)
+
+
+@pytest.mark.parametrize("reorder", [None, "rcm"])
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_auto_builds_the_layout_on_the_second_call_with_the_same_bits(weighting, reorder, queue):
+    vertices, faces = procedural_mesh(2000, seed=5)
+    topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
+    constants = constants_of(topology, queue.context)
+    first = clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)
+    assert constants.clusters() is None  # the first call builds no layout
+    second = clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)
+    assert constants.clusters() is not None
+    assert np.array_equal(first, second)
+    assert_matches_reference(second, vertices, faces, weighting)
+
+
+def test_pipeline_runs_on_the_layout_with_the_same_bits(queue):
+    vertices, faces = procedural_mesh(3000, seed=11)
+    topology = clnormals.Topology(faces, len(vertices))
+    frames = [vertices * np.float32(1 + 0.1 * i) + np.float32(i) for i in range(4)]
+    with clnormals.NormalsPipeline(topology, queue=queue) as pipeline:
+        results = list(pipeline.map(frames))
+    assert constants_of(topology, queue.context).clusters() is not None
+    for frame, result in zip(frames, results, strict=True):
+        expected = clnormals.vertex_normals(frame, topology, method="clusters", queue=queue)
+        assert np.array_equal(result, expected)
+
+
+def test_empty_and_isolated(queue):
+    vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5]], np.float32)
+    normals = clnormals.vertex_normals(vertices, clnormals.Topology([[0, 1, 2]], 4), method="clusters")
+    assert np.array_equal(normals[3], [0, 0, 0]) and np.allclose(normals[:3], [0, 0, 1])
+    empty = clnormals.vertex_normals(np.zeros((0, 3), np.float32), clnormals.Topology(np.zeros((0, 3), int), 0))
+    assert empty.shape == (0, 3)
