@@ -19,6 +19,7 @@ listed.  The host then packs the slots of the clusters that fit.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,20 +67,25 @@ def morton_sequence(positions: np.ndarray) -> np.ndarray:
     n = positions.shape[0]
     if n == 0:
         return np.zeros(0, np.int32)
-    axes = np.array(positions.T, np.float64)  # (3, V): reductions along rows are fast (along columns ~50x slower)
+    axes = np.array(positions.T, np.float64, order="C")  # (3, V): row reductions are ~50x faster than column ones
     low = axes.min(axis=1, keepdims=True)
     extent = float((axes.max(axis=1, keepdims=True) - low).max())
     axes -= low
     axes *= 1023.0 / extent if extent > 0 else 0.0
-    cells = np.minimum(axes, 1023.0).astype(np.uint32)
-    code = _spread_bits(cells[0]) | (_spread_bits(cells[1]) << 1) | (_spread_bits(cells[2]) << 2)
+    np.minimum(axes, 1023.0, out=axes)  # in place: each fresh temporary costs its page faults here
+    cells = axes.astype(np.int32)  # float64 -> int32 is vectorized, -> uint32 is not (~10x)
+    spread = _spread_bits()
+    code = spread[cells[0]] | (spread[cells[1]] << 1) | (spread[cells[2]] << 2)
     # one sort of (code, index) as uint64: ~4x faster than an argsort here
     keys = (code.astype(np.uint64) << np.uint64(32)) | np.arange(n, dtype=np.uint64)
     return np.sort(keys).astype(np.uint32).view(np.int32)
 
 
-def _spread_bits(x: np.ndarray) -> np.ndarray:
-    """10-bit integers with two zero bits inserted after every bit."""
+@functools.cache
+def _spread_bits() -> np.ndarray:
+    """(1024,) uint32: each 10-bit integer with two zero bits inserted
+    after every bit (a table: three lookups beat 36 whole-array passes)."""
+    x = np.arange(1024, dtype=np.uint32)
     x = (x | (x << 16)) & 0x030000FF
     x = (x | (x << 8)) & 0x0300F00F
     x = (x | (x << 4)) & 0x030C30C3
