@@ -106,7 +106,7 @@ def mesh_cases(vertices64: np.ndarray, faces: np.ndarray, queue) -> dict:
             vertices64, faces, queue=queue
         ),
         "one-shot vertex_normals(V, F), float32 V": lambda: clnormals.vertex_normals(vertices, faces, queue=queue),
-        "Topology(F, V) + first vertex_normals (fused)": topology_and_first(),
+        "Topology(F, V) + first vertex_normals (rows kernel)": topology_and_first(),
         "steady vertex_normals, Topology reused": lambda: clnormals.vertex_normals(vertices, kept, queue=queue),
         "one-shot corner_normals(V, F, 30), cone": lambda: clnormals.corner_normals(
             vertices, faces, crease_angle=CREASE, queue=queue

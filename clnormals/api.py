@@ -98,14 +98,18 @@ def vertex_normals(
         "uniform" (Gouraud), or "max" (Max 1999, exact on spheres)
     backend : "opencl" (default) or "numpy" (float64 specification)
     queue : pyopencl.CommandQueue, optional (default device otherwise)
-    method : OpenCL only: "fused" (one kernel over per-vertex face pairs),
+    method : OpenCL only: "clusters" (the Topology's cluster layout: each
+        triangle computed once per cluster in local memory; the layout is
+        built on first use), "fused" (one kernel over per-vertex face pairs),
         "gather" (face kernel, then a CSR gather), "stream" (CPU devices:
         face streams summed into per-thread accumulators, no adjacency
-        built), or "auto" (default): "fused" for a Topology, which is built
-        to be reused; for raw faces "stream" on a CPU device and "gather"
-        elsewhere (a one-off call would not repay building an adjacency).
-        All compute the same definition (results differ in the last bits
-        only); the same call on the same device always gives the same bits.
+        built), or "auto" (default): for a Topology "clusters" from its
+        second call on, its first call a per-vertex kernel with the same
+        bits and no layout to build; for raw faces "stream" on a CPU device
+        and "gather" elsewhere (a one-off call would not repay building an
+        adjacency).  All compute the same definition (results differ in the
+        last bits only); the same call on the same device always gives the
+        same bits.
     out : (V, 3) float32 C-contiguous array, optional: written and returned
         instead of a new array
 
