@@ -19,7 +19,7 @@ try:
 except ImportError:
     from common import SHARED_MESHES
 
-LAYOUTS = [("fused", None), ("fused", "rcm"), ("gather", None)]
+LAYOUTS = [("clusters", None), ("clusters", "rcm"), ("fused", None), ("fused", "rcm"), ("gather", None)]
 
 
 def meshes():

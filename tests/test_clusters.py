@@ -105,13 +105,16 @@ def _fan(n_rim: int) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces
 
 
+@pytest.mark.parametrize("reorder", [None, "rcm"])
 @pytest.mark.parametrize("weighting", WEIGHTINGS)
-def test_a_vertex_past_the_limits_is_listed(weighting, queue):
+def test_a_vertex_past_the_limits_is_listed(weighting, reorder, queue):
     vertices, faces = _fan(600)
-    layout = _check_layout(queue, vertices, faces)
+    layout = _check_layout(queue, vertices, faces, reorder)
     assert layout.n_listed >= 1
-    topology = clnormals.Topology(faces, len(vertices))
+    topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
+    first = clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)  # rows kernel
     normals = clnormals.vertex_normals(vertices, topology, weighting=weighting, method="clusters", queue=queue)
+    assert np.array_equal(first, normals)
     assert_matches_reference(normals, vertices, faces, weighting)
 
 
