@@ -252,3 +252,166 @@ __kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *c
     }
     cln_store_unit(sx, sy, sz, v, normals);
 }
+
+#ifdef CLN_FAN /* stage 1 of corner normals (corner_normals.cl) on these terms */
+#define CLN_ONE_NORMAL 0 /* the kinds of corner_normals.cl */
+#define CLN_PER_SLOT 1
+#define CLN_LOOP 2
+#if CLN_FAN
+#define CLN_LINKS_PARAMETER __global const int *slot_links,
+#define CLN_LINKS_CONNECTED(v) ((slot_links[v] >> 15) & 1)
+#else
+#define CLN_LINKS_PARAMETER
+#define CLN_LINKS_CONNECTED(v) 1
+#endif
+
+/* Whether the term u of a face at v keeps that face's corner on v's smooth
+ * normal m (unit): as corner_normals_fused tests it, n . m > h as u . m > 0
+ * and (u . m)^2 > h^2 |u|^2 (u = c for area weighting, else c / |c|); a
+ * zero term passes for the cone rule (it adds to no cone) but not for the
+ * fan rule (a zero-area face may split the fans). */
+CLN_INLINE bool cln_keeps_smooth(float ux, float uy, float uz, float mx, float my, float mz, float half_threshold_squared)
+{
+    float uu = ux * ux + uy * uy + uz * uz;
+    float d = ux * mx + uy * my + uz * mz;
+    bool near_m = uu >= FLT_MIN && d > 0.0f && d * d > half_threshold_squared * uu;
+#if CLN_FAN
+    return near_m;
+#else
+    return near_m || uu < FLT_MIN;
+#endif
+}
+
+/* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
+ * layout, for a Topology without internal reordering (caller ids are
+ * internal ids): m = vertex_normals_clusters' normal (the same bits), and
+ * the kind of each vertex: CLN_LOOP past 6 corners, CLN_ONE_NORMAL when
+ * every face at v keeps it on m (and, fan rule, v's links connect its
+ * corners), else CLN_PER_SLOT.  Launched as vertex_normals_clusters.
+ * inputs   as vertex_normals_clusters; slot_links (V,) int, fan rule only
+ * outputs  kinds (V,) uchar, vertex_normals (V * 3) float, every owned vertex
+ */
+__kernel void corner_normals_clusters(__global const float *positions, __global const int2 *ranges,
+                                      __global const int *table_offsets, __global const int *table,
+                                      __global const int *triangle_offsets, __global const uint *triangles,
+                                      __global const int *entry_offsets, __global const ushort *entries,
+                                      CLN_LINKS_PARAMETER
+                                      // outputs
+                                      __global uchar *kinds, __global float *vertex_normals,
+                                      const float half_threshold_squared)
+{
+    __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];
+    __local float ux[CLN_TRIANGLES], uy[CLN_TRIANGLES], uz[CLN_TRIANGLES];
+#if CLN_CORNER_WEIGHTED
+    __local float weights[3 * CLN_TRIANGLES];
+#endif
+    int c = get_group_id(0), l = get_local_id(0), group = get_local_size(0);
+    int table_start = table_offsets[c], n_table = table_offsets[c + 1] - table_start;
+    for (int i = l; i < n_table; i += group) {
+        int g = table[table_start + i];
+        px[i] = positions[3 * g];
+        py[i] = positions[3 * g + 1];
+        pz[i] = positions[3 * g + 2];
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    int triangle_start = triangle_offsets[c], n_triangles = triangle_offsets[c + 1] - triangle_start;
+    for (int t = l; t < n_triangles; t += group) {
+        uint packed = triangles[triangle_start + t];
+        uint i0 = packed & 255u, i1 = (packed >> 8) & 255u, i2 = (packed >> 16) & 255u;
+        float x, y, z;
+        float3 w;
+        cln_triangle_terms((float3)(px[i0], py[i0], pz[i0]), (float3)(px[i1], py[i1], pz[i1]),
+                           (float3)(px[i2], py[i2], pz[i2]), &x, &y, &z, &w);
+        ux[t] = x;
+        uy[t] = y;
+        uz[t] = z;
+#if CLN_CORNER_WEIGHTED
+        weights[3 * t] = w.x;
+        weights[3 * t + 1] = w.y;
+        weights[3 * t + 2] = w.z;
+#endif
+    }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    int2 range = ranges[c];
+    if (l < range.y - range.x) {
+        int i = range.x + l;
+        int begin = entry_offsets[i], end = entry_offsets[i + 1];
+        float mx = 0.0f, my = 0.0f, mz = 0.0f;
+        for (int e = begin; e < end; ++e) {
+            uint entry = entries[e];
+            uint t = entry >> 2;
+#if CLN_CORNER_WEIGHTED
+            float w = weights[3 * t + (entry & 3u)];
+#else
+            float w = 1.0f;
+#endif
+            cln_add_term(ux[t], uy[t], uz[t], w, &mx, &my, &mz);
+        }
+        cln_normalize(&mx, &my, &mz);
+        bool one = true;
+        for (int e = begin; e < end; ++e) {
+            uint t = entries[e] >> 2;
+            one = one && cln_keeps_smooth(ux[t], uy[t], uz[t], mx, my, mz, half_threshold_squared);
+        }
+        int v = table[table_start + l];
+        kinds[v] = end - begin > 6 ? CLN_LOOP : (one && CLN_LINKS_CONNECTED(v)) ? CLN_ONE_NORMAL : CLN_PER_SLOT;
+        vertex_normals[3 * v] = mx;
+        vertex_normals[3 * v + 1] = my;
+        vertex_normals[3 * v + 2] = mz;
+    }
+}
+
+/* corner_normals_rows -- the same outputs from the CSR alone (a Topology's
+ * first corner call, before the layout is worth building: the same bits).
+ * One work-item per vertex v (global size may exceed n_vertices).
+ * inputs   positions (V * 3) float, packed; csr_offsets, csr_corners, faces
+ *          as vertex_normals_rows; slot_links (V,) int, fan rule only
+ * outputs  kinds (V,) uchar, vertex_normals (V * 3) float
+ */
+__kernel void corner_normals_rows(__global const float *positions, __global const int *csr_offsets,
+                                  __global const int *csr_corners, __global const int *faces,
+                                  CLN_LINKS_PARAMETER
+                                  // outputs
+                                  __global uchar *kinds, __global float *vertex_normals,
+                                  const float half_threshold_squared, const int n_vertices)
+{
+    int v = get_global_id(0);
+    if (v >= n_vertices)
+        return;
+    int begin = csr_offsets[v], end = csr_offsets[v + 1];
+    float mx = 0.0f, my = 0.0f, mz = 0.0f;
+    for (int e = begin; e < end; ++e) {
+        int corner = csr_corners[e];
+        int f = corner / 3, k = corner - 3 * f;
+        float ux, uy, uz;
+        float3 w;
+        cln_triangle_terms(vload3(faces[3 * f], positions), vload3(faces[3 * f + 1], positions),
+                           vload3(faces[3 * f + 2], positions), &ux, &uy, &uz, &w);
+        cln_add_term(ux, uy, uz, k == 0 ? w.x : (k == 1 ? w.y : w.z), &mx, &my, &mz);
+    }
+    cln_normalize(&mx, &my, &mz);
+    bool one = true;
+    for (int e = begin; e < end; ++e) {
+        int f = csr_corners[e] / 3;
+        float ux, uy, uz;
+        float3 w;
+        cln_triangle_terms(vload3(faces[3 * f], positions), vload3(faces[3 * f + 1], positions),
+                           vload3(faces[3 * f + 2], positions), &ux, &uy, &uz, &w);
+        one = one && cln_keeps_smooth(ux, uy, uz, mx, my, mz, half_threshold_squared);
+    }
+    kinds[v] = end - begin > 6 ? CLN_LOOP : (one && CLN_LINKS_CONNECTED(v)) ? CLN_ONE_NORMAL : CLN_PER_SLOT;
+    vertex_normals[3 * v] = mx;
+    vertex_normals[3 * v + 1] = my;
+    vertex_normals[3 * v + 2] = mz;
+}
+
+/* corner_kinds_listed -- CLN_LOOP for the vertices no cluster takes (every
+ * one has more than 6 corners: a 1-ring of at most 6 faces always fits).
+ * One work-item per listed vertex (global size may exceed n_listed). */
+__kernel void corner_kinds_listed(__global const int *listed, __global uchar *kinds, const int n_listed)
+{
+    int i = get_global_id(0);
+    if (i < n_listed)
+        kinds[listed[i]] = CLN_LOOP;
+}
+#endif /* CLN_FAN */

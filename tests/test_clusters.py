@@ -14,7 +14,13 @@ import clnormals
 from clnormals.backends.opencl import clusters
 from clnormals.backends.opencl.device_topology import constants_of
 
-from .helpers import REAL_MESHES, assert_matches_reference, load_real_mesh, procedural_mesh
+from .helpers import (
+    REAL_MESHES,
+    assert_corners_match_reference,
+    assert_matches_reference,
+    load_real_mesh,
+    procedural_mesh,
+)
 
 WEIGHTINGS = clnormals.WEIGHTINGS
 
@@ -171,3 +177,35 @@ def test_empty_and_isolated(queue):
     assert np.array_equal(normals[3], [0, 0, 0]) and np.allclose(normals[:3], [0, 0, 1])
     empty = clnormals.vertex_normals(np.zeros((0, 3), np.float32), clnormals.Topology(np.zeros((0, 3), int), 0))
     assert empty.shape == (0, 3)
+
+
+@pytest.mark.parametrize("rule", clnormals.RULES)
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_corner_normals_on_the_layout_keep_their_bits(weighting, rule, queue):
+    """Corner normals' first stage runs on the same terms: the first call
+    (CSR) and later ones (the layout) agree bit for bit, and match the
+    reference of the rule."""
+    mesh = load_real_mesh("fandisk.obj") if "fandisk.obj" in REAL_MESHES else trimesh.creation.box()
+    vertices, faces = np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces)
+    topology = clnormals.Topology(faces, len(vertices))
+    constants = constants_of(topology, queue.context)
+    options = {"crease_angle": 30.0, "weighting": weighting, "rule": rule, "queue": queue}
+    first = clnormals.corner_normals(vertices, topology, **options)
+    assert constants.clusters() is None
+    second = clnormals.corner_normals(vertices, topology, **options)
+    assert constants.clusters() is not None
+    assert np.array_equal(first, second)
+    assert_corners_match_reference(second, vertices, faces, 30.0, weighting, rule)
+    with clnormals.NormalsPipeline(topology, crease_angle=30.0, weighting=weighting, rule=rule, queue=queue) as pipe:
+        assert np.array_equal(pipe.compute(vertices), second)
+
+
+@pytest.mark.parametrize("rule", clnormals.RULES)
+def test_smooth_corners_carry_the_vertex_normals_bits(rule, queue):
+    sphere = trimesh.creation.icosphere(subdivisions=3)
+    vertices, faces = sphere.vertices.astype(np.float32), sphere.faces
+    topology = clnormals.Topology(faces, len(vertices))
+    smooth = clnormals.vertex_normals(vertices, topology, queue=queue)
+    for _ in range(2):  # the second call on this Topology builds the layout
+        corners = clnormals.corner_normals(vertices, topology, crease_angle=30.0, rule=rule, queue=queue)
+        assert np.array_equal(corners, smooth[faces])

@@ -221,7 +221,9 @@ def _output(queue: cl.CommandQueue, array: np.ndarray) -> buffers.HostOutput:
     return output
 
 
-def _program(context: cl.Context, weighting: str, packed_positions: bool = True) -> dict[str, cl.Kernel]:
+def _program(
+    context: cl.Context, weighting: str, packed_positions: bool = True, **defines: int
+) -> dict[str, cl.Kernel]:
     return kernels(
         context,
         "vertex_normals_clusters.cl",
@@ -229,6 +231,7 @@ def _program(context: cl.Context, weighting: str, packed_positions: bool = True)
         CLN_TABLE=TABLE,
         CLN_TRIANGLES=TRIANGLES,
         CLN_PACKED_POSITIONS=int(packed_positions),
+        **defines,
     )
 
 
@@ -296,3 +299,79 @@ def enqueue_vertex_normals(
             )
         )
     return done or events
+
+
+def enqueue_corner_stage(
+    queue: cl.CommandQueue,
+    topology: Topology,
+    constants,
+    positions: cl.Buffer,
+    kinds: cl.Buffer,
+    vertex_normals: cl.Buffer,
+    *,
+    weighting: str,
+    rule: str,
+    half_threshold_squared: np.float32,
+    layout: ClusterLayout | None,
+    wait_for=None,
+) -> cl.Event:
+    """Stage 1 of corner normals (corner_normals.py) on these kernels' terms,
+    for a Topology without internal reordering: each vertex's kind and its
+    smooth normal m, the bits of this module's vertex normals.  From
+    ``layout`` when given, else from the CSR (corner_normals_rows).
+
+    positions : (V * 3) float32, packed (caller order = internal order)
+    kinds : (V,) uint8, vertex_normals : (V * 3) float32 (outputs)
+    Returns the last event."""
+    program = _program(queue.context, weighting, True, CLN_FAN=int(rule == "fan"))
+    links = (constants["slot_links"],) if rule == "fan" else ()
+    if layout is None:
+        n = topology.n_vertices
+        return buffers.launch(
+            program["corner_normals_rows"],
+            queue,
+            n,
+            positions,
+            constants["csr_offsets"],
+            constants["csr_corners"],
+            constants["internal_faces"],
+            *links,
+            kinds,
+            vertex_normals,
+            half_threshold_squared,
+            np.int32(n),
+            wait_for=wait_for,
+        )
+    b = layout.buffers
+    event = None
+    if layout.n_clusters:
+        event = buffers.launch(
+            program["corner_normals_clusters"],
+            queue,
+            (layout.n_clusters * layout.group,),
+            positions,
+            b["ranges"],
+            b["table_offsets"],
+            b["table"],
+            b["triangle_offsets"],
+            b["triangles"],
+            b["entry_offsets"],
+            b["entries"],
+            *links,
+            kinds,
+            vertex_normals,
+            half_threshold_squared,
+            local_size=(layout.group,),
+            wait_for=wait_for,
+        )
+    if layout.n_listed or event is None:
+        event = buffers.launch(
+            program["corner_kinds_listed"],
+            queue,
+            layout.n_listed,
+            b["listed"],
+            kinds,
+            np.int32(layout.n_listed),
+            wait_for=[event] if event is not None else wait_for,
+        )
+    return event

@@ -1,9 +1,12 @@
 """OpenCL: crease-aware corner normals, cone or fan rule.
 
-Three kernels (kernels/corner_normals.cl): a fused one over the vertices
-with at most SLOTS corners, which stores one normal per vertex (or per slot
-at a crease); a scatter of those to the corners in output order; and a loop
-kernel for the vertices with more corners."""
+Stages (kernels/corner_normals.cl): each vertex's smooth normal m and its
+kind (every corner gets m, per-slot sums, or the loop kernel), from the
+cluster layout's terms (clusters.enqueue_corner_stage: the vertex normals'
+bits; a Topology's first call from its CSR, the same bits) or, for a
+reordered Topology, from the fused kernel; the exact pairwise rule at the
+other vertices; a scatter of those to the corners in output order; and a
+loop kernel for the vertices with more than SLOTS corners."""
 
 from __future__ import annotations
 
@@ -14,8 +17,8 @@ import pyopencl as cl
 
 from ...topology import SLOTS, Topology
 from ...validate import WEIGHTINGS
-from . import buffers
-from .device_topology import Workspace, compute_once
+from . import buffers, clusters
+from .device_topology import Workspace, compute_once, constants_of
 from .programs import kernels
 
 
@@ -90,20 +93,35 @@ def enqueue_corner_normals(
     # the fan rule's edge adjacency: a kernel parameter of the fan rule only
     # (the cone rule reads none, and its Topology never builds it)
     slot_links = (constants["slot_links"],) if rule == "fan" else ()
-    stage1 = buffers.launch(
-        kernel("corner_normals_fused"),
-        queue,
-        n_vertices,
-        internal,
-        constants["slots"],
-        constants["overflow_offsets"],
-        *slot_links,
-        kinds,
-        vertex_normals,
-        half_threshold_squared(crease_angle),
-        np.int32(n_vertices),
-        wait_for=wait,
-    )
+    if workspace.reordered:  # the cluster kernels read and write caller ids: the fused stage here
+        stage1 = buffers.launch(
+            kernel("corner_normals_fused"),
+            queue,
+            n_vertices,
+            internal,
+            constants["slots"],
+            constants["overflow_offsets"],
+            *slot_links,
+            kinds,
+            vertex_normals,
+            half_threshold_squared(crease_angle),
+            np.int32(n_vertices),
+            wait_for=wait,
+        )
+    else:  # the vertex-normal kernels' terms: smooth corners get vertex_normals' bits
+        stage1 = clusters.enqueue_corner_stage(
+            queue,
+            topology,
+            constants,
+            internal,
+            kinds,
+            vertex_normals,
+            weighting=weighting,
+            rule=rule,
+            half_threshold_squared=half_threshold_squared(crease_angle),
+            layout=constants.clusters(),
+            wait_for=wait,
+        )
     stage1 = buffers.launch(
         kernel("corner_normals_crease"),
         queue,
@@ -183,6 +201,10 @@ def corner_normals(
     result = np.empty((n_faces, 3, 3), np.float32) if out is None else out
     if n_faces == 0:
         return result
+
+    constants = constants_of(topology, queue.context)
+    if not topology.is_reordered and constants.prefers_clusters():
+        constants.build_clusters(queue, vertices, weighting)  # from the second call: stage 1 on the layout
 
     def enqueue(workspace, positions, normals, wait_for):
         options = {"crease_angle": crease_angle, "weighting": weighting, "rule": rule, "wait_for": wait_for}

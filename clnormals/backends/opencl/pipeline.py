@@ -128,9 +128,10 @@ class Frames:
         )
 
     def _needs_clusters(self) -> bool:
-        """Vertex normals of a Topology run on its cluster layout, built at
-        the first frame (its positions give the locality order)."""
-        if self.workspace is None or self.crease_angle is not None:
+        """Vertex normals of a Topology, and corner normals of one without
+        internal reordering, run on its cluster layout, built at the first
+        frame (its positions give the locality order)."""
+        if self.workspace is None or (self.crease_angle is not None and self.topology.is_reordered):
             return False
         return self.workspace.constants.clusters() is None
 
