@@ -4,7 +4,10 @@ against the numpy reference, libigl's per_corner_normals (cone) and VTK's
 vtkPolyDataNormals splitting (fan) when installed, and against the memory
 floor measured in the same run; plus welding and soup normals throughput.
 
-    python benchmarks/corner_normals.py [--sizes bunny bunny-sub2 bunny-sub3] [--out DIR]
+    python benchmarks/corner_normals.py [--sizes bunny bunny-sub2 bunny-sub3] [--rounds 9] [--out DIR]
+
+Every case is timed in interleaved rounds (benchmarks/common.interleaved_seconds),
+the vertex normals of the same Topology among them for the ratio.
 
 Prints a table per mesh (median ms, ratios) and writes
 ``corner_normals.json`` to --out (default benchmarks/results/).  The numpy
@@ -17,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import time
 from pathlib import Path
 
@@ -30,9 +34,16 @@ from clnormals.backends.opencl import default_queue
 from clnormals.backends.opencl.device_topology import shared_workspace
 
 try:  # the script runs from anywhere
-    from benchmarks.common import STANDARD_SIZES, copy_bandwidth, machine, standard_mesh, time_call, vtk_polydata
+    from benchmarks.common import (
+        STANDARD_SIZES,
+        copy_bandwidth,
+        interleaved_seconds,
+        machine,
+        standard_mesh,
+        vtk_polydata,
+    )
 except ImportError:
-    from common import STANDARD_SIZES, copy_bandwidth, machine, standard_mesh, time_call, vtk_polydata
+    from common import STANDARD_SIZES, copy_bandwidth, interleaved_seconds, machine, standard_mesh, vtk_polydata
 
 import importlib
 
@@ -105,7 +116,7 @@ def deviation(normals, expected) -> tuple[float, float]:
     return float(error.max()), float(np.percentile(error, 99))
 
 
-def bench_mesh(name: str, queue, bandwidth_gbps: float, reference_max: int) -> dict:
+def bench_mesh(name: str, queue, bandwidth_gbps: float, reference_max: int, rounds: int) -> dict:
     label, vertices64, faces = standard_mesh(name)
     vertices = vertices64.astype(np.float32)
     n_vertices, n_faces = len(vertices), len(faces)
@@ -170,11 +181,27 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, reference_max: int) -> d
             peers[f"numpy reference {rule} (f64)"] = lambda r=rule: specification.corner_normals(
                 vertices64, faces, CREASE, "area", r
             )
-    for case, fn in {**cases, **{k: v for k, v in peers.items() if v is not None}}.items():
-        slow = not case.startswith(("clnormals", "  device"))
-        timing = time_call(fn, min_reps=3 if slow else 7, max_reps=20 if slow else 50, budget_s=4.0)
+    shuffle = np.random.default_rng(0).permutation(n_vertices)
+    shuffled_vertices = np.ascontiguousarray(vertices[shuffle])
+    shuffled_topology = clnormals.Topology(np.argsort(shuffle).astype(np.int32)[faces], n_vertices)
+    cases["clnormals cone, shuffled mesh, out="] = lambda: clnormals.corner_normals(
+        shuffled_vertices, shuffled_topology, crease_angle=CREASE, queue=queue, out=out
+    )
+    cases["clnormals vertex normals (for the ratio)"] = lambda: clnormals.vertex_normals(
+        vertices, topology, queue=queue
+    )
+    everything = {**cases, **{k: v for k, v in peers.items() if v is not None}}
+    calls = {
+        case: (fn, rounds if case.startswith(("clnormals", "  device")) else min(3, rounds))
+        for case, fn in everything.items()
+    }
+    # two warm-up calls: a Topology's cluster layout is built by its second call
+    seconds = interleaved_seconds(calls, rounds, {case: (lambda f=fn: (f(), f())) for case, fn in everything.items()})
+    for case, values in seconds.items():
+        ms = [1e3 * x for x in values]
+        timing = {"median_ms": statistics.median(ms), "min_ms": min(ms), "reps": len(ms)}
         result["rows"].append({"case": case, **timing})
-        print(f"  {case:48s} {timing['median_ms']:9.2f} ms (min {timing['min_ms']:8.2f}, {timing['reps']} reps)")
+        print(f"  {case:48s} {timing['median_ms']:9.2f} ms (min {timing['min_ms']:8.2f}, {timing['reps']} rounds)")
 
     # accuracy, against the reference of each one's own rule and weighting (small meshes only)
     if n_vertices <= reference_max:
@@ -226,6 +253,7 @@ def main(argv=None) -> None:
         "--sizes", nargs="+", default=["bunny", "bunny-sub2", "bunny-sub3"], choices=list(STANDARD_SIZES)
     )
     parser.add_argument("--reference-max", type=int, default=600_000)
+    parser.add_argument("--rounds", type=int, default=9, help="interleaved rounds (default 9)")
     parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results")
     args = parser.parse_args(argv)
     info = machine()
@@ -233,7 +261,9 @@ def main(argv=None) -> None:
     bandwidth = copy_bandwidth()
     print(f"memory bandwidth (numpy copy): median {bandwidth['median_GBps']:.1f} GB/s")
     queue = default_queue()
-    results = [bench_mesh(name, queue, bandwidth["median_GBps"], args.reference_max) for name in args.sizes]
+    results = [
+        bench_mesh(name, queue, bandwidth["median_GBps"], args.reference_max, args.rounds) for name in args.sizes
+    ]
     print()
     for result in results:
         print(table(result) + "\n")
