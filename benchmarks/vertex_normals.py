@@ -232,7 +232,7 @@ def _twice(fn):
 def call_overhead(queue, rounds: int) -> dict:
     """Host-to-host time of a call on a ~1,000-vertex mesh (a 32 x 32 grid
     of vertices), and what bounds it: validation, the kernels alone, and
-    the rest (buffers, mapping the result)."""
+    the rest (buffers, mapping the result); alone and back to back."""
     n = 32
     y, x = np.mgrid[0:n, 0:n].astype(np.float32)
     vertices = np.stack([x.ravel(), y.ravel(), 0.1 * np.sin(x.ravel() + y.ravel())], axis=1).astype(np.float32)
@@ -254,7 +254,17 @@ def call_overhead(queue, rounds: int) -> dict:
         "  kernels alone (device only)": (device_only(queue, topology, vertices), rounds),
     }
     seconds = interleaved_seconds(calls, rounds, {name: _twice(fn) for name, (fn, _) in calls.items()})
-    return {name: 1e3 * statistics.median(values) for name, values in seconds.items()}
+    result = {name: 1e3 * statistics.median(values) for name, values in seconds.items()}
+    # back to back, as in a loop over frames: PoCL's worker threads stay awake between calls
+    # (the rounds above collect garbage before each call, and the threads fall asleep)
+    back_to_back = []
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for _ in range(200):
+            call()
+        back_to_back.append((time.perf_counter() - t0) / 200)
+    result["  the same, 200 calls back to back, per call"] = 1e3 * statistics.median(back_to_back)
+    return result
 
 
 def table(result: dict) -> str:
