@@ -222,16 +222,43 @@ __kernel void vertex_normals_listed(__global const float *positions, __global co
     cln_store_unit(sx, sy, sz, listed[i], normals);
 }
 
+/* The corners of the face of v's e-th corner (its CSR entry e, s = e - the
+ * row's start), in the face's own order: the corner k of the entry (from
+ * csr_corners) is v, and the fused layout's pair (j, k') of slot s (or of its
+ * overflow row past CLN_SLOTS = 6) gives the next two.  Reading the pairs
+ * instead of the faces by index measured 1.3x faster for the rows kernels. */
+#define CLN_ROW_FACE(positions, pv, v, e, begin, spill, n_vertices, k, p0, p1, p2)                       \
+    int k = csr_corners[e] % 3;                                                                       \
+    float3 p0, p1, p2;                                                                                \
+    {                                                                                                 \
+        int s_ = (e) - (begin), j_, l_;                                                               \
+        if (s_ < 6) {                                                                                 \
+            int slot_ = 2 * (s_ * (n_vertices) + (v));                                                \
+            j_ = slots[slot_];                                                                        \
+            l_ = slots[slot_ + 1];                                                                    \
+        } else {                                                                                      \
+            int2 pair_ = overflow[(spill) + (e)];                                                     \
+            j_ = pair_.x;                                                                             \
+            l_ = pair_.y;                                                                             \
+        }                                                                                             \
+        float3 pj_ = CLN_POSITION(positions, j_), pl_ = CLN_POSITION(positions, l_);                  \
+        p0 = k == 0 ? (pv) : (k == 1 ? pl_ : pj_);                                                    \
+        p1 = k == 0 ? pj_ : (k == 1 ? (pv) : pl_);                                                    \
+        p2 = k == 0 ? pl_ : (k == 1 ? pj_ : (pv));                                                    \
+    }
+
 /* vertex_normals_rows -- every vertex from its CSR row, with the terms and
  * the order of the cluster kernels (so the same bits).
  * One work-item per internal vertex v (global size may exceed n_vertices).
- * inputs   positions    internal order, layout per CLN_PACKED_POSITIONS
- *          csr_offsets  (V + 1,) int, csr_corners (3F,) int: f * 3 + k
- *          faces        (3F,) int, internal faces, packed
- * outputs  normals      (V * 3) float, internal order
+ * inputs   positions         internal order, layout per CLN_PACKED_POSITIONS
+ *          csr_offsets       (V + 1,) int, csr_corners (3F,) int: f * 3 + k
+ *          slots, overflow_offsets, overflow   the fused layout
+ *                            (vertex_normals.cl), pairs in CSR order
+ * outputs  normals           (V * 3) float, internal order
  */
 __kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *csr_offsets,
-                                  __global const int *csr_corners, __global const int *faces,
+                                  __global const int *csr_corners, __global const int *slots,
+                                  __global const int *overflow_offsets, __global const int2 *overflow,
                                   // outputs
                                   __global float *normals, const int n_vertices)
 {
@@ -239,12 +266,11 @@ __kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *c
     if (v >= n_vertices)
         return;
     float sx = 0.0f, sy = 0.0f, sz = 0.0f;
-    int end = csr_offsets[v + 1];
-    for (int e = csr_offsets[v]; e < end; ++e) {
-        int corner = csr_corners[e];
-        int f = corner / 3, k = corner - 3 * f;
-        float3 p0 = CLN_POSITION(positions, faces[3 * f]), p1 = CLN_POSITION(positions, faces[3 * f + 1]),
-               p2 = CLN_POSITION(positions, faces[3 * f + 2]);
+    int begin = csr_offsets[v], end = csr_offsets[v + 1];
+    int spill = overflow_offsets[v] - 6 - begin; /* overflow[spill + e]: entry e past the slots */
+    float3 pv = CLN_POSITION(positions, v);
+    for (int e = begin; e < end; ++e) {
+        CLN_ROW_FACE(positions, pv, v, e, begin, spill, n_vertices, k, p0, p1, p2);
         float ux, uy, uz;
         float3 w;
         cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
@@ -364,12 +390,14 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
 /* corner_normals_rows -- the same outputs from the CSR alone (a Topology's
  * first corner call, before the layout is worth building: the same bits).
  * One work-item per vertex v (global size may exceed n_vertices).
- * inputs   positions (V * 3) float, packed; csr_offsets, csr_corners, faces
- *          as vertex_normals_rows; slot_links (V,) int, fan rule only
+ * inputs   positions (V * 3) float, packed; csr_offsets, csr_corners, slots,
+ *          overflow_offsets, overflow as vertex_normals_rows; slot_links
+ *          (V,) int, fan rule only
  * outputs  kinds (V,) uchar, vertex_normals (V * 3) float
  */
 __kernel void corner_normals_rows(__global const float *positions, __global const int *csr_offsets,
-                                  __global const int *csr_corners, __global const int *faces,
+                                  __global const int *csr_corners, __global const int *slots,
+                                  __global const int *overflow_offsets, __global const int2 *overflow,
                                   CLN_LINKS_PARAMETER
                                   // outputs
                                   __global uchar *kinds, __global float *vertex_normals,
@@ -379,24 +407,23 @@ __kernel void corner_normals_rows(__global const float *positions, __global cons
     if (v >= n_vertices)
         return;
     int begin = csr_offsets[v], end = csr_offsets[v + 1];
+    int spill = overflow_offsets[v] - 6 - begin;
+    float3 pv = vload3(v, positions);
     float mx = 0.0f, my = 0.0f, mz = 0.0f;
     for (int e = begin; e < end; ++e) {
-        int corner = csr_corners[e];
-        int f = corner / 3, k = corner - 3 * f;
+        CLN_ROW_FACE(positions, pv, v, e, begin, spill, n_vertices, k, p0, p1, p2);
         float ux, uy, uz;
         float3 w;
-        cln_triangle_terms(vload3(faces[3 * f], positions), vload3(faces[3 * f + 1], positions),
-                           vload3(faces[3 * f + 2], positions), &ux, &uy, &uz, &w);
+        cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
         cln_add_term(ux, uy, uz, k == 0 ? w.x : (k == 1 ? w.y : w.z), &mx, &my, &mz);
     }
     cln_normalize(&mx, &my, &mz);
     bool one = true;
     for (int e = begin; e < end; ++e) {
-        int f = csr_corners[e] / 3;
+        CLN_ROW_FACE(positions, pv, v, e, begin, spill, n_vertices, k, p0, p1, p2);
         float ux, uy, uz;
         float3 w;
-        cln_triangle_terms(vload3(faces[3 * f], positions), vload3(faces[3 * f + 1], positions),
-                           vload3(faces[3 * f + 2], positions), &ux, &uy, &uz, &w);
+        cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
         one = one && cln_keeps_smooth(ux, uy, uz, mx, my, mz, half_threshold_squared);
     }
     kinds[v] = end - begin > 6 ? CLN_LOOP : (one && CLN_LINKS_CONNECTED(v)) ? CLN_ONE_NORMAL : CLN_PER_SLOT;
