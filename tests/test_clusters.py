@@ -209,3 +209,20 @@ def test_smooth_corners_carry_the_vertex_normals_bits(rule, queue):
     for _ in range(2):  # the second call on this Topology builds the layout
         corners = clnormals.corner_normals(vertices, topology, crease_angle=30.0, rule=rule, queue=queue)
         assert np.array_equal(corners, smooth[faces])
+
+
+def test_concurrent_first_calls_share_one_layout(queue, monkeypatch):
+    """Threads racing on a fresh Topology: the layout is built once, and
+    every result has the bits of a serial call."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    vertices, faces = procedural_mesh(4000, seed=2)
+    expected = clnormals.vertex_normals(vertices, clnormals.Topology(faces, len(vertices)), queue=queue)
+    topology = clnormals.Topology(faces, len(vertices))
+    built = []
+    real_build = clusters.build
+    monkeypatch.setattr(clusters, "build", lambda *args, **kwargs: built.append(1) or real_build(*args, **kwargs))
+    with ThreadPoolExecutor(4) as pool:
+        results = list(pool.map(lambda _: clnormals.vertex_normals(vertices, topology, queue=queue), range(24)))
+    assert len(built) == 1
+    assert all(np.array_equal(result, expected) for result in results)
