@@ -125,14 +125,15 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, reference_max: int, roun
     result["rows"], result["accuracy"] = [], []
     print(f"\n## {label}: V = {n_vertices:,}, F = {n_faces:,}; floor {floor_ms:.2f} ms", flush=True)
 
+    # the layouts are built where a call would build them (on the device where it can): reading
+    # the Topology's attributes directly would build them with host numpy instead
     t0 = time.perf_counter()
     topology = clnormals.Topology(faces, n_vertices)
-    for name_ in ("slots", "slot_links", "row_vertex", "corner_links", "overflow_vertices"):
-        getattr(topology, name_)
-    result["one_time"]["topology with corner layout"] = time.perf_counter() - t0
+    clnormals.corner_normals(vertices, topology, crease_angle=CREASE, queue=queue)
+    result["one_time"]["topology + first call (its layouts built)"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     clnormals.corner_normals(vertices, topology, crease_angle=CREASE, queue=queue)
-    result["one_time"]["first call (program build + upload)"] = time.perf_counter() - t0
+    result["one_time"]["second call (cluster layout built)"] = time.perf_counter() - t0
     adopted_vertices, adopted_faces, _ = clnormals.reorder_mesh(vertices, faces)
     topology_adopted = clnormals.Topology(adopted_faces, n_vertices)
     out = np.empty((n_faces, 3, 3), np.float32)
