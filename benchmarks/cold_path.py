@@ -35,11 +35,20 @@ try:  # the script runs from anywhere
         interleaved_seconds,
         machine,
         standard_mesh,
+        vtk_point_normals,
         vtk_polydata,
     )
     from benchmarks.corner_normals import CREASE, vtk_case
 except ImportError:
-    from common import SHARED_MESHES, copy_bandwidth, interleaved_seconds, machine, standard_mesh, vtk_polydata
+    from common import (
+        SHARED_MESHES,
+        copy_bandwidth,
+        interleaved_seconds,
+        machine,
+        standard_mesh,
+        vtk_point_normals,
+        vtk_polydata,
+    )
     from corner_normals import CREASE, vtk_case
 
 VTK_FILTER = "VTK vtkTriangleMeshPointNormals, filter alone"
@@ -54,14 +63,7 @@ def vtk_cases(vertices: np.ndarray, faces: np.ndarray) -> dict:
         from vtk.util.numpy_support import vtk_to_numpy
     except ImportError:
         return {}
-    poly = vtk_polydata(vertices, faces)
-    point_normals = vtk.vtkTriangleMeshPointNormals()
-    point_normals.SetInputData(poly)
-
-    def filter_alone():
-        poly.Modified()
-        point_normals.Update()
-        return vtk_to_numpy(point_normals.GetOutput().GetPointData().GetNormals())
+    filter_alone = vtk_point_normals(vertices, faces)
 
     def from_numpy():
         fresh = vtk.vtkTriangleMeshPointNormals()

@@ -62,6 +62,27 @@ def vtk_polydata(vertices: np.ndarray, faces: np.ndarray):
     return poly
 
 
+def vtk_point_normals(vertices: np.ndarray, faces: np.ndarray):
+    """VTK's ``vtkTriangleMeshPointNormals`` filter alone (its polydata built
+    once, outside the timing) as a function that recomputes and returns the
+    (V, 3) normals; None without vtk."""
+    try:
+        import vtk
+        from vtk.util.numpy_support import vtk_to_numpy
+    except ImportError:
+        return None
+    poly = vtk_polydata(vertices, faces)
+    point_normals = vtk.vtkTriangleMeshPointNormals()
+    point_normals.SetInputData(poly)
+
+    def run():
+        poly.Modified()
+        point_normals.Update()
+        return vtk_to_numpy(point_normals.GetOutput().GetPointData().GetNormals())
+
+    return run
+
+
 def time_call(fn, *, min_reps: int = 5, max_reps: int = 50, budget_s: float = 2.0, warmup: int = 1) -> dict:
     """Median and min wall time (ms) of fn() over repetitions after warm-ups."""
     for _ in range(warmup):

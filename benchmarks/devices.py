@@ -26,9 +26,9 @@ from clnormals.backends.opencl import vertex_normals as opencl_vertex_normals
 from clnormals.backends.opencl.context import all_devices
 
 try:  # the script runs from anywhere
-    from benchmarks.common import STANDARD_SIZES, copy_bandwidth, interleaved_seconds, standard_mesh, vtk_polydata
+    from benchmarks.common import STANDARD_SIZES, copy_bandwidth, interleaved_seconds, standard_mesh, vtk_point_normals
 except ImportError:
-    from common import STANDARD_SIZES, copy_bandwidth, interleaved_seconds, standard_mesh, vtk_polydata
+    from common import STANDARD_SIZES, copy_bandwidth, interleaved_seconds, standard_mesh, vtk_point_normals
 
 
 def device_label(device: cl.Device) -> str:
@@ -56,22 +56,6 @@ def cases_for(device: cl.Device, vertices: np.ndarray, faces: np.ndarray) -> dic
     }
 
 
-def vtk_case(vertices: np.ndarray, faces: np.ndarray) -> dict:
-    try:
-        import vtk
-    except ImportError:
-        return {}
-    poly = vtk_polydata(vertices, faces)
-    normals_filter = vtk.vtkTriangleMeshPointNormals()
-    normals_filter.SetInputData(poly)
-
-    def run():
-        poly.Modified()
-        normals_filter.Update()
-
-    return {"vtk vtkTriangleMeshPointNormals": run}
-
-
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", nargs="+", default=["bunny", "bunny-sub3"], choices=list(STANDARD_SIZES))
@@ -87,7 +71,9 @@ def main(argv=None) -> None:
         cases = {}
         for device in devices:
             cases.update(cases_for(device, vertices, faces))
-        cases.update(vtk_case(vertices, faces))
+        vtk_filter = vtk_point_normals(vertices, faces)
+        if vtk_filter is not None:
+            cases["vtk vtkTriangleMeshPointNormals"] = vtk_filter
         calls = {case: (fn, args.rounds) for case, fn in cases.items()}
 
         def twice(fn):

@@ -41,7 +41,7 @@ try:  # the script runs from anywhere
         interleaved_seconds,
         machine,
         standard_mesh,
-        vtk_polydata,
+        vtk_point_normals,
     )
 except ImportError:
     from common import (
@@ -51,7 +51,7 @@ except ImportError:
         interleaved_seconds,
         machine,
         standard_mesh,
-        vtk_polydata,
+        vtk_point_normals,
     )
 
 
@@ -112,21 +112,9 @@ def peers(vertices: np.ndarray, faces: np.ndarray) -> dict:
         return mesh.vertex_normals
 
     found["trimesh vertex_normals (angle)"] = (trimesh_normals, 3)
-    try:
-        import vtk
-
-        poly = vtk_polydata(vertices, faces)
-        normals_filter = vtk.vtkTriangleMeshPointNormals()
-        normals_filter.SetInputData(poly)
-
-        def vtk_normals():
-            poly.Modified()
-            normals_filter.Update()
-            return normals_filter.GetOutput().GetPointData().GetNormals()
-
-        found[VTK] = (vtk_normals, None)
-    except ImportError:
-        pass
+    vtk_filter = vtk_point_normals(vertices, faces)
+    if vtk_filter is not None:
+        found[VTK] = (vtk_filter, None)
     try:
         import open3d as o3d
 

@@ -115,33 +115,23 @@ CLN_INLINE void cln_add_term(float ux, float uy, float uz, float w, float *sx, f
 #endif
 }
 
-/* vertex_normals_clusters -- one work-group per cluster, one work-item per
- * owned vertex (local size >= the largest cluster's owned count; the layout
- * is cut to the group size the host runs).
- * inputs   positions         (V * 3) float, caller order, packed
- *          ranges            (n_clusters,) int2, [start, end) of the owned
- *                            vertices in the sequence
- *          table_offsets     (n_clusters + 1,) int
- *          table             caller vertex ids: a cluster's owned vertices,
- *                            then its halo (<= CLN_TABLE per cluster)
- *          triangle_offsets  (n_clusters + 1,) int (<= CLN_TRIANGLES each)
- *          triangles         (uint) three 8-bit local corner ids
- *          entry_offsets     (V + 1,) int, by sequence index
- *          entries           (ushort) t << 2 | k per corner of each owned vertex
- * outputs  normals           (V * 3) float, caller order: every owned vertex
- */
-__kernel void vertex_normals_clusters(__global const float *positions, __global const int2 *ranges,
-                                      __global const int *table_offsets, __global const int *table,
-                                      __global const int *triangle_offsets, __global const uint *triangles,
-                                      __global const int *entry_offsets, __global const ushort *entries,
-                                      // outputs
-                                      __global float *normals)
+/* The local arrays of a cluster's work-group: its table's positions, and
+ * each triangle's term u and (angle, max) its three corner weights. */
+#define CLN_CLUSTER_LOCALS                                                               \
+    __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];                          \
+    __local float ux[CLN_TRIANGLES], uy[CLN_TRIANGLES], uz[CLN_TRIANGLES];              \
+    __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1]
+
+/* The first two phases of a cluster's work-group: gather the table's
+ * positions into local memory, then each triangle's terms (once).  Every
+ * work-item of the group calls it (it holds the barriers).  Returns the
+ * cluster's table start. */
+CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const int *table_offsets,
+                                 __global const int *table, __global const int *triangle_offsets,
+                                 __global const uint *triangles, __local float *px, __local float *py,
+                                 __local float *pz, __local float *ux, __local float *uy, __local float *uz,
+                                 __local float *weights)
 {
-    __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];
-    __local float ux[CLN_TRIANGLES], uy[CLN_TRIANGLES], uz[CLN_TRIANGLES];
-#if CLN_CORNER_WEIGHTED
-    __local float weights[3 * CLN_TRIANGLES];
-#endif
     int c = get_group_id(0), l = get_local_id(0), group = get_local_size(0);
     int table_start = table_offsets[c], n_table = table_offsets[c + 1] - table_start;
     for (int i = l; i < n_table; i += group) {
@@ -170,21 +160,57 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
 #endif
     }
     barrier(CLK_LOCAL_MEM_FENCE);
-    int2 range = ranges[c];
+    return table_start;
+}
+
+/* The raw sum of an owned vertex's terms, entries [begin, end) in order. */
+CLN_INLINE void cln_cluster_sum(int begin, int end, __global const ushort *entries, __local const float *ux,
+                                __local const float *uy, __local const float *uz, __local const float *weights,
+                                float *sx, float *sy, float *sz)
+{
+    for (int e = begin; e < end; ++e) {
+        uint entry = entries[e];
+        uint t = entry >> 2;
+#if CLN_CORNER_WEIGHTED
+        float w = weights[3 * t + (entry & 3u)];
+#else
+        float w = 1.0f;
+#endif
+        cln_add_term(ux[t], uy[t], uz[t], w, sx, sy, sz);
+    }
+}
+
+/* vertex_normals_clusters -- one work-group per cluster, one work-item per
+ * owned vertex (local size >= the largest cluster's owned count; the layout
+ * is cut to the group size the host runs).
+ * inputs   positions         (V * 3) float, caller order, packed
+ *          ranges            (n_clusters,) int2, [start, end) of the owned
+ *                            vertices in the sequence
+ *          table_offsets     (n_clusters + 1,) int
+ *          table             caller vertex ids: a cluster's owned vertices,
+ *                            then its halo (<= CLN_TABLE per cluster)
+ *          triangle_offsets  (n_clusters + 1,) int (<= CLN_TRIANGLES each)
+ *          triangles         (uint) three 8-bit local corner ids
+ *          entry_offsets     (V + 1,) int, by sequence index
+ *          entries           (ushort) t << 2 | k per corner of each owned vertex
+ * outputs  normals           (V * 3) float, caller order: every owned vertex
+ */
+__kernel void vertex_normals_clusters(__global const float *positions, __global const int2 *ranges,
+                                      __global const int *table_offsets, __global const int *table,
+                                      __global const int *triangle_offsets, __global const uint *triangles,
+                                      __global const int *entry_offsets, __global const ushort *entries,
+                                      // outputs
+                                      __global float *normals)
+{
+    CLN_CLUSTER_LOCALS;
+    int table_start = cln_cluster_terms(positions, table_offsets, table, triangle_offsets, triangles, px, py, pz, ux,
+                                        uy, uz, weights);
+    int2 range = ranges[get_group_id(0)];
+    int l = get_local_id(0);
     if (l < range.y - range.x) {
         int i = range.x + l;
-        int end = entry_offsets[i + 1];
         float sx = 0.0f, sy = 0.0f, sz = 0.0f;
-        for (int e = entry_offsets[i]; e < end; ++e) {
-            uint entry = entries[e];
-            uint t = entry >> 2;
-#if CLN_CORNER_WEIGHTED
-            float w = weights[3 * t + (entry & 3u)];
-#else
-            float w = 1.0f;
-#endif
-            cln_add_term(ux[t], uy[t], uz[t], w, &sx, &sy, &sz);
-        }
+        cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, &sx, &sy, &sz);
         cln_store_unit(sx, sy, sz, table[table_start + l], normals);
     }
 }
@@ -222,30 +248,52 @@ __kernel void vertex_normals_listed(__global const float *positions, __global co
     cln_store_unit(sx, sy, sz, listed[i], normals);
 }
 
-/* The corners of the face of v's e-th corner (its CSR entry e, s = e - the
- * row's start), in the face's own order: the corner k of the entry (from
- * csr_corners) is v, and the fused layout's pair (j, k') of slot s (or of its
- * overflow row past CLN_SLOTS = 6) gives the next two.  Reading the pairs
+/* The term of v's CSR entry e (s = e - begin): u, and the weight of v's
+ * corner (returned).  The corner k of the entry (from csr_corners) is v,
+ * and the fused layout's pair (j, k') of slot s (or of its overflow row
+ * past CLN_SLOTS = 6: overflow[spill + e]) gives the face's next two
+ * corners, so the face is rebuilt in its own order.  Reading the pairs
  * instead of the faces by index measured 1.3x faster for the rows kernels. */
-#define CLN_ROW_FACE(positions, pv, v, e, begin, spill, n_vertices, k, p0, p1, p2)                       \
-    int k = csr_corners[e] % 3;                                                                       \
-    float3 p0, p1, p2;                                                                                \
-    {                                                                                                 \
-        int s_ = (e) - (begin), j_, l_;                                                               \
-        if (s_ < 6) {                                                                                 \
-            int slot_ = 2 * (s_ * (n_vertices) + (v));                                                \
-            j_ = slots[slot_];                                                                        \
-            l_ = slots[slot_ + 1];                                                                    \
-        } else {                                                                                      \
-            int2 pair_ = overflow[(spill) + (e)];                                                     \
-            j_ = pair_.x;                                                                             \
-            l_ = pair_.y;                                                                             \
-        }                                                                                             \
-        float3 pj_ = CLN_POSITION(positions, j_), pl_ = CLN_POSITION(positions, l_);                  \
-        p0 = k == 0 ? (pv) : (k == 1 ? pl_ : pj_);                                                    \
-        p1 = k == 0 ? pj_ : (k == 1 ? (pv) : pl_);                                                    \
-        p2 = k == 0 ? pl_ : (k == 1 ? pj_ : (pv));                                                    \
+CLN_INLINE float cln_row_term(CLN_POSITIONS positions, __global const int *csr_corners, __global const int *slots,
+                              __global const int2 *overflow, int v, float3 pv, int e, int begin, int spill,
+                              int n_vertices, float *ux, float *uy, float *uz)
+{
+    int k = csr_corners[e] % 3, s = e - begin, j, l;
+    if (s < 6) {
+        j = slots[2 * (s * n_vertices + v)];
+        l = slots[2 * (s * n_vertices + v) + 1];
+    } else {
+        int2 pair = overflow[spill + e];
+        j = pair.x;
+        l = pair.y;
     }
+    float3 pj = CLN_POSITION(positions, j), pl = CLN_POSITION(positions, l);
+    float3 p0 = k == 0 ? pv : (k == 1 ? pl : pj);
+    float3 p1 = k == 0 ? pj : (k == 1 ? pv : pl);
+    float3 p2 = k == 0 ? pl : (k == 1 ? pj : pv);
+    float3 w;
+    cln_triangle_terms(p0, p1, p2, ux, uy, uz, &w);
+    return k == 0 ? w.x : (k == 1 ? w.y : w.z);
+}
+
+/* The raw sum of v's terms in its CSR order; *begin, *end and *spill are
+ * v's row and overflow offset (for cln_row_term). */
+CLN_INLINE void cln_row_sum(CLN_POSITIONS positions, __global const int *csr_offsets, __global const int *csr_corners,
+                            __global const int *slots, __global const int *overflow_offsets,
+                            __global const int2 *overflow, int v, int n_vertices, int *begin, int *end, int *spill,
+                            float *sx, float *sy, float *sz)
+{
+    *begin = csr_offsets[v];
+    *end = csr_offsets[v + 1];
+    *spill = overflow_offsets[v] - 6 - *begin;
+    float3 pv = CLN_POSITION(positions, v);
+    for (int e = *begin; e < *end; ++e) {
+        float ux, uy, uz;
+        float w = cln_row_term(positions, csr_corners, slots, overflow, v, pv, e, *begin, *spill, n_vertices, &ux, &uy,
+                               &uz);
+        cln_add_term(ux, uy, uz, w, sx, sy, sz);
+    }
+}
 
 /* vertex_normals_rows -- every vertex from its CSR row, with the terms and
  * the order of the cluster kernels (so the same bits).
@@ -265,17 +313,10 @@ __kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *c
     int v = get_global_id(0);
     if (v >= n_vertices)
         return;
+    int begin, end, spill;
     float sx = 0.0f, sy = 0.0f, sz = 0.0f;
-    int begin = csr_offsets[v], end = csr_offsets[v + 1];
-    int spill = overflow_offsets[v] - 6 - begin; /* overflow[spill + e]: entry e past the slots */
-    float3 pv = CLN_POSITION(positions, v);
-    for (int e = begin; e < end; ++e) {
-        CLN_ROW_FACE(positions, pv, v, e, begin, spill, n_vertices, k, p0, p1, p2);
-        float ux, uy, uz;
-        float3 w;
-        cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
-        cln_add_term(ux, uy, uz, k == 0 ? w.x : (k == 1 ? w.y : w.z), &sx, &sy, &sz);
-    }
+    cln_row_sum(positions, csr_offsets, csr_corners, slots, overflow_offsets, overflow, v, n_vertices, &begin, &end,
+                &spill, &sx, &sy, &sz);
     cln_store_unit(sx, sy, sz, v, normals);
 }
 
@@ -308,6 +349,18 @@ CLN_INLINE bool cln_keeps_smooth(float ux, float uy, float uz, float mx, float m
 #endif
 }
 
+/* Stage 1's outputs for vertex v with `degree` corners: its kind (CLN_LOOP
+ * past 6 corners, CLN_ONE_NORMAL when `one`: every face keeps it on m and,
+ * fan rule, its links connect its corners; else CLN_PER_SLOT) and m. */
+CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uchar *kinds, __global float *vertex_normals,
+                                       float mx, float my, float mz)
+{
+    kinds[v] = degree > 6 ? CLN_LOOP : one ? CLN_ONE_NORMAL : CLN_PER_SLOT;
+    vertex_normals[3 * v] = mx;
+    vertex_normals[3 * v + 1] = my;
+    vertex_normals[3 * v + 2] = mz;
+}
+
 /* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
  * layout, for a Topology without internal reordering (caller ids are
  * internal ids): m = vertex_normals_clusters' normal (the same bits), and
@@ -326,53 +379,16 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
                                       __global uchar *kinds, __global float *vertex_normals,
                                       const float half_threshold_squared)
 {
-    __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];
-    __local float ux[CLN_TRIANGLES], uy[CLN_TRIANGLES], uz[CLN_TRIANGLES];
-#if CLN_CORNER_WEIGHTED
-    __local float weights[3 * CLN_TRIANGLES];
-#endif
-    int c = get_group_id(0), l = get_local_id(0), group = get_local_size(0);
-    int table_start = table_offsets[c], n_table = table_offsets[c + 1] - table_start;
-    for (int i = l; i < n_table; i += group) {
-        int g = table[table_start + i];
-        px[i] = positions[3 * g];
-        py[i] = positions[3 * g + 1];
-        pz[i] = positions[3 * g + 2];
-    }
-    barrier(CLK_LOCAL_MEM_FENCE);
-    int triangle_start = triangle_offsets[c], n_triangles = triangle_offsets[c + 1] - triangle_start;
-    for (int t = l; t < n_triangles; t += group) {
-        uint packed = triangles[triangle_start + t];
-        uint i0 = packed & 255u, i1 = (packed >> 8) & 255u, i2 = (packed >> 16) & 255u;
-        float x, y, z;
-        float3 w;
-        cln_triangle_terms((float3)(px[i0], py[i0], pz[i0]), (float3)(px[i1], py[i1], pz[i1]),
-                           (float3)(px[i2], py[i2], pz[i2]), &x, &y, &z, &w);
-        ux[t] = x;
-        uy[t] = y;
-        uz[t] = z;
-#if CLN_CORNER_WEIGHTED
-        weights[3 * t] = w.x;
-        weights[3 * t + 1] = w.y;
-        weights[3 * t + 2] = w.z;
-#endif
-    }
-    barrier(CLK_LOCAL_MEM_FENCE);
-    int2 range = ranges[c];
+    CLN_CLUSTER_LOCALS;
+    int table_start = cln_cluster_terms(positions, table_offsets, table, triangle_offsets, triangles, px, py, pz, ux,
+                                        uy, uz, weights);
+    int2 range = ranges[get_group_id(0)];
+    int l = get_local_id(0);
     if (l < range.y - range.x) {
         int i = range.x + l;
         int begin = entry_offsets[i], end = entry_offsets[i + 1];
         float mx = 0.0f, my = 0.0f, mz = 0.0f;
-        for (int e = begin; e < end; ++e) {
-            uint entry = entries[e];
-            uint t = entry >> 2;
-#if CLN_CORNER_WEIGHTED
-            float w = weights[3 * t + (entry & 3u)];
-#else
-            float w = 1.0f;
-#endif
-            cln_add_term(ux[t], uy[t], uz[t], w, &mx, &my, &mz);
-        }
+        cln_cluster_sum(begin, end, entries, ux, uy, uz, weights, &mx, &my, &mz);
         cln_normalize(&mx, &my, &mz);
         bool one = true;
         for (int e = begin; e < end; ++e) {
@@ -380,10 +396,7 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
             one = one && cln_keeps_smooth(ux[t], uy[t], uz[t], mx, my, mz, half_threshold_squared);
         }
         int v = table[table_start + l];
-        kinds[v] = end - begin > 6 ? CLN_LOOP : (one && CLN_LINKS_CONNECTED(v)) ? CLN_ONE_NORMAL : CLN_PER_SLOT;
-        vertex_normals[3 * v] = mx;
-        vertex_normals[3 * v + 1] = my;
-        vertex_normals[3 * v + 2] = mz;
+        cln_store_corner_stage(v, end - begin, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
     }
 }
 
@@ -395,7 +408,7 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
  *          (V,) int, fan rule only
  * outputs  kinds (V,) uchar, vertex_normals (V * 3) float
  */
-__kernel void corner_normals_rows(__global const float *positions, __global const int *csr_offsets,
+__kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *csr_offsets,
                                   __global const int *csr_corners, __global const int *slots,
                                   __global const int *overflow_offsets, __global const int2 *overflow,
                                   CLN_LINKS_PARAMETER
@@ -406,30 +419,19 @@ __kernel void corner_normals_rows(__global const float *positions, __global cons
     int v = get_global_id(0);
     if (v >= n_vertices)
         return;
-    int begin = csr_offsets[v], end = csr_offsets[v + 1];
-    int spill = overflow_offsets[v] - 6 - begin;
-    float3 pv = vload3(v, positions);
+    int begin, end, spill;
     float mx = 0.0f, my = 0.0f, mz = 0.0f;
-    for (int e = begin; e < end; ++e) {
-        CLN_ROW_FACE(positions, pv, v, e, begin, spill, n_vertices, k, p0, p1, p2);
-        float ux, uy, uz;
-        float3 w;
-        cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
-        cln_add_term(ux, uy, uz, k == 0 ? w.x : (k == 1 ? w.y : w.z), &mx, &my, &mz);
-    }
+    cln_row_sum(positions, csr_offsets, csr_corners, slots, overflow_offsets, overflow, v, n_vertices, &begin, &end,
+                &spill, &mx, &my, &mz);
     cln_normalize(&mx, &my, &mz);
     bool one = true;
+    float3 pv = CLN_POSITION(positions, v);
     for (int e = begin; e < end; ++e) {
-        CLN_ROW_FACE(positions, pv, v, e, begin, spill, n_vertices, k, p0, p1, p2);
         float ux, uy, uz;
-        float3 w;
-        cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
+        cln_row_term(positions, csr_corners, slots, overflow, v, pv, e, begin, spill, n_vertices, &ux, &uy, &uz);
         one = one && cln_keeps_smooth(ux, uy, uz, mx, my, mz, half_threshold_squared);
     }
-    kinds[v] = end - begin > 6 ? CLN_LOOP : (one && CLN_LINKS_CONNECTED(v)) ? CLN_ONE_NORMAL : CLN_PER_SLOT;
-    vertex_normals[3 * v] = mx;
-    vertex_normals[3 * v + 1] = my;
-    vertex_normals[3 * v + 2] = mz;
+    cln_store_corner_stage(v, end - begin, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
 }
 
 /* corner_kinds_listed -- CLN_LOOP for the vertices no cluster takes (every

@@ -29,6 +29,7 @@ from ...topology import Topology
 from ...validate import WEIGHTINGS
 from . import buffers
 from .programs import kernels
+from .topology_build import exclusive_scan
 
 TABLE = 256
 """Most vertices a cluster's triangles may touch: local ids are 8-bit."""
@@ -92,12 +93,6 @@ def _spread_bits() -> np.ndarray:
     return (x | (x << 2)) & 0x09249249
 
 
-def _scan(counts: np.ndarray) -> np.ndarray:
-    offsets = np.zeros(counts.size + 1, np.int32)
-    np.cumsum(counts, out=offsets[1:])
-    return offsets
-
-
 def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, group: int) -> ClusterLayout:
     """The cluster layout of ``topology`` on ``queue``'s context, its
     clusters cut from the Morton order of ``positions`` ((V, 3) float32,
@@ -110,7 +105,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     position_in[sequence] = np.arange(n_vertices, dtype=np.int32)
     csr_offsets, csr_corners = topology.csr_offsets, topology.csr_corners
     faces = topology.internal_faces
-    entry_offsets = _scan(np.diff(csr_offsets)[sequence])
+    entry_offsets = exclusive_scan(np.diff(csr_offsets)[sequence])
     constant = lambda array: buffers.constant(context, array)  # noqa: E731
     shared = [constant(a) for a in (sequence, position_in, csr_offsets, csr_corners, faces, entry_offsets)]
     n_entries = int(entry_offsets[-1])
@@ -171,9 +166,9 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         table = order[table]
     layout_buffers = {
         "ranges": constant(ranges),
-        "table_offsets": constant(_scan(sizes[:, 0])),
+        "table_offsets": constant(exclusive_scan(sizes[:, 0])),
         "table": constant(table),
-        "triangle_offsets": constant(_scan(sizes[:, 1])),
+        "triangle_offsets": constant(exclusive_scan(sizes[:, 1])),
         "triangles": constant(triangles),
         "entry_offsets": shared[5],
         "entries": entries,
@@ -209,7 +204,7 @@ def _listed_buffers(context: cl.Context, topology: Topology, listed: np.ndarray)
     constant = lambda array: buffers.constant(context, array)  # noqa: E731
     return {
         "listed": constant(listed.astype(np.int32)),
-        "listed_offsets": constant(_scan(ends - starts)),
+        "listed_offsets": constant(exclusive_scan(ends - starts)),
         "listed_faces": constant(np.ascontiguousarray(faces, np.int32)),
         "listed_corners": constant((corners % 3).astype(np.uint8)),
     }
@@ -238,6 +233,12 @@ def _program(
 def rows_kernel(context: cl.Context, weighting: str, packed_positions: bool) -> cl.Kernel:
     """vertex_normals_rows: the cluster kernels' sums from the CSR alone."""
     return _program(context, weighting, packed_positions)["vertex_normals_rows"]
+
+
+def _cluster_arguments(layout: ClusterLayout) -> tuple[cl.Buffer, ...]:
+    """The layout's buffers in the order the cluster kernels take them."""
+    names = ("ranges", "table_offsets", "table", "triangle_offsets", "triangles", "entry_offsets", "entries")
+    return tuple(layout.buffers[name] for name in names)
 
 
 def group_size(context: cl.Context, weighting: str) -> int:
@@ -270,13 +271,7 @@ def enqueue_vertex_normals(
                 queue,
                 (layout.n_clusters * layout.group,),
                 positions,
-                b["ranges"],
-                b["table_offsets"],
-                b["table"],
-                b["triangle_offsets"],
-                b["triangles"],
-                b["entry_offsets"],
-                b["entries"],
+                *_cluster_arguments(layout),
                 normals,
                 local_size=(layout.group,),
                 wait_for=events or None,
@@ -352,13 +347,7 @@ def enqueue_corner_stage(
             queue,
             (layout.n_clusters * layout.group,),
             positions,
-            b["ranges"],
-            b["table_offsets"],
-            b["table"],
-            b["triangle_offsets"],
-            b["triangles"],
-            b["entry_offsets"],
-            b["entries"],
+            *_cluster_arguments(layout),
             *links,
             kinds,
             vertex_normals,

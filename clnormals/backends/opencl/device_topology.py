@@ -42,7 +42,9 @@ class TopologyConstants:
     def build_clusters(self, queue: cl.CommandQueue, vertices: np.ndarray, weighting: str) -> clusters.ClusterLayout:
         """The cluster layout, built on first request with ``vertices``
         ((V, 3) float32, caller order) giving the locality order."""
-        csr = self["csr_offsets"], self["csr_corners"]  # noqa: F841 (the CSR, built on the device where it can be)
+        if self._clusters is not None:  # every call asks: no locks once built
+            return self._clusters
+        self["csr_offsets"], self["csr_corners"]  # the CSR, built on the device where it can be
         with self._lock:
             if self._clusters is None:
                 group = clusters.group_size(self.context, weighting)

@@ -34,7 +34,7 @@ def can_build(device: cl.Device, topology: Topology) -> bool:
     return stream_count(device, topology.n_vertices, 4) > 0
 
 
-def _scan(counts: np.ndarray) -> np.ndarray:
+def exclusive_scan(counts: np.ndarray) -> np.ndarray:
     """(n + 1,) int32 exclusive prefix sums of the (n,) counts."""
     offsets = np.zeros(counts.size + 1, np.int32)
     np.cumsum(counts, out=offsets[1:])
@@ -80,8 +80,8 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
             wait_for=[counted],
         )
         degree_of = degrees.fetch([based])
-        offsets = _scan(degree_of)
-        overflow_offsets = _scan(np.maximum(degree_of - SLOTS, 0))
+        offsets = exclusive_scan(degree_of)
+        overflow_offsets = exclusive_scan(np.maximum(degree_of - SLOTS, 0))
         corners = _output(queue, np.empty(3 * n_faces, np.int32))
         corner_slots = _output(queue, np.empty(3 * n_faces, np.uint8))
         overflow = _output(queue, np.empty((int(overflow_offsets[-1]), 2), np.int32))
