@@ -28,16 +28,17 @@ __all__ = [
 ]
 
 
-def mesh_arguments(vertices, faces_or_topology) -> tuple[np.ndarray, Topology, bool]:
-    """Validated ``(vertices (V, 3) float32, Topology, whether the caller gave
-    the Topology)`` from ``(vertices, faces or Topology)`` or ``(trimesh.Trimesh, None)``.
-    A Topology made here keeps the caller's order (a one-off call would not
-    repay reordering)."""
+def mesh_arguments(vertices, faces_or_topology) -> tuple[np.ndarray, Topology, int]:
+    """Validated ``(positions (V, 3) float32, Topology, exponent)`` from
+    ``(vertices, faces or Topology)`` or ``(trimesh.Trimesh, None)``: the
+    positions perhaps centred and multiplied by ``2**exponent``
+    (validate.positions).  A Topology made here keeps the caller's order (a
+    one-off call would not repay reordering)."""
     raw_vertices, raw_faces = validate.split_mesh(vertices, faces_or_topology)
-    vertices = validate.vertices(raw_vertices)
+    vertices, exponent = validate.positions(raw_vertices)
     if isinstance(raw_faces, Topology):
-        return vertices, validate.matches(raw_faces, vertices.shape[0]), True
-    return vertices, Topology(raw_faces, vertices.shape[0], reorder=None), False
+        return vertices, validate.matches(raw_faces, vertices.shape[0]), exponent
+    return vertices, Topology(raw_faces, vertices.shape[0], reorder=None), exponent
 
 
 def face_normals(
@@ -67,12 +68,17 @@ def face_normals(
     -------
     normals : (F, 3) float32, ``c / |c|`` with ``c = (p1 - p0) x (p2 - p0)``;
         (0, 0, 0) for a zero-area face
-    areas : (F,) float32, ``|c| / 2`` (only with ``return_areas=True``)
+    areas : (F,) float32, ``|c| / 2`` in the caller's units (only with
+        ``return_areas=True``): an area beyond float32's range is inf, one
+        below it 0 (the normals are computed in a scaled frame and hold)
     """
-    vertices, topology, _ = mesh_arguments(vertices, faces)
+    vertices, topology, exponent = mesh_arguments(vertices, faces)
     out = validate.output_or_new(out, (topology.n_faces, 3))
     areas_out = validate.output_or_new(areas_out, (topology.n_faces,), "areas_out")
     normals, areas = backends.get(backend, queue).face_normals(vertices, topology, out=out, areas_out=areas_out)
+    if exponent:  # back to the caller's units: exact, unless the area is outside float32's range
+        with np.errstate(over="ignore", under="ignore"):
+            np.ldexp(areas, -2 * exponent, out=areas)
     return (normals, areas) if return_areas else normals
 
 
@@ -119,7 +125,7 @@ def vertex_normals(
     (0, 0, 0) for a vertex with no face of non-zero area.
     """
     raw_vertices, raw_faces = validate.split_mesh(vertices, faces_or_topology)
-    vertices = validate.vertices(raw_vertices)
+    vertices, _ = validate.positions(raw_vertices)
     if isinstance(raw_faces, Topology):
         faces = validate.matches(raw_faces, vertices.shape[0])
     else:  # kept as given: the backend checks the index range in its own pass
@@ -321,8 +327,8 @@ def heightfield_normals(
     -------
     (H, W, 3) float32, C-contiguous unit rows (a 1 x 1 grid gives (0, 0, 0)).
     """
-    heights = validate.grid_heights(heights)
-    grid = Grid(heights.shape, diagonal=diagonal, wrap=wrap, spacing=spacing)
+    heights, scaled = validate.grid_heights(heights, validate.spacing(spacing))
+    grid = Grid(heights.shape, diagonal=diagonal, wrap=wrap, spacing=scaled)
     return _grid(heights, grid, weighting, backend, queue, out)
 
 

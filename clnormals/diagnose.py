@@ -67,7 +67,7 @@ def diagnose(vertices, faces=None) -> Diagnosis:
     Diagnosis
     """
     vertices, faces = validate.split_mesh(vertices, faces, "faces")
-    vertices = validate.vertices(vertices).astype(np.float64)
+    vertices = validate.positions(vertices)[0].astype(np.float64)  # zero area is scale-free
     faces = validate.faces(faces, len(vertices)).astype(np.int64)
     p0, p1, p2 = (np.take(vertices, faces[:, k], axis=0) for k in range(3))  # ~4x faster than vertices[...] here
     a, b = p1 - p0, p2 - p0

@@ -64,6 +64,13 @@ class Grid:
         self.wrap = validate.wrap(wrap, self.shape)
         self.spacing = None if spacing is None else validate.spacing(spacing)
 
+    def with_spacing(self, spacing: tuple[float, float]) -> Grid:
+        """The same grid with another spacing (a heightfield frame scaled
+        together with its spacing: validate.grid_heights)."""
+        if spacing == self.spacing:
+            return self
+        return Grid(self.shape, diagonal=self.diagonal, wrap=self.wrap, spacing=spacing)
+
     @property
     def n_vertices(self) -> int:
         return self.shape[0] * self.shape[1]

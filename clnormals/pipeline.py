@@ -34,11 +34,23 @@ class PendingNormals:
         whose frames are computed when submitted
     """
 
-    def __init__(self, event, value, finish=None):
+    def __init__(self, event, value, finish=None, unsafe=None):
         self.event = event
         self._value = value
         self._finish = finish  # makes a mapped host result visible, once
+        self._unsafe = unsafe  # (1,) int32 read back with a device frame's result
         self._lock = threading.Lock()
+
+    @property
+    def unsafe_rows(self) -> int:
+        """How many rows of a device frame (``pyopencl.array.Array``) had a
+        non-finite value or one beyond 2**29 in magnitude (waits for the
+        frame).  Device frames are neither checked nor scaled on the host:
+        the normals of such a row's neighbours are written as (0, 0, 0),
+        never NaN.  0 for numpy frames, which are checked (ValueError) and
+        scaled as needed when submitted."""
+        self.result()
+        return 0 if self._unsafe is None else int(self._unsafe[0])
 
     def done(self) -> bool:
         """True when the normals are written (does not wait)."""
@@ -68,19 +80,20 @@ class _Immediate:
     def __init__(self, topology, frame_shape, shape, *, weighting, crease_angle, rule):
         self.topology, self.frame_shape, self.shape = topology, frame_shape, shape
         self.weighting, self.crease_angle, self.rule = weighting, crease_angle, rule
-        self.heights = isinstance(topology, Grid) and topology.spacing is not None
+        self.spacing = topology.spacing if isinstance(topology, Grid) else None
 
     def submit(self, vertices, target, copy: bool):
         frame = validate.host_frame(vertices, self.frame_shape, copy)
-        frame = validate.frame_values(validate.as_float32(frame), self.heights)
+        frame, spacing = validate.frame_values(frame, spacing=self.spacing)
         value = np.empty(self.shape, np.float32) if isinstance(target, str) else target
         if isinstance(self.topology, Grid):
-            specification.grid_normals(frame, self.topology, self.weighting, out=value)
+            grid = self.topology if spacing is None else self.topology.with_spacing(spacing)
+            specification.grid_normals(frame, grid, self.weighting, out=value)
         elif self.crease_angle is None:
             specification.vertex_normals(frame, self.topology, self.weighting, out=value)
         else:
             specification.corner_normals(frame, self.topology, self.crease_angle, self.weighting, self.rule, out=value)
-        return None, value, None
+        return None, value, None, None
 
     def wait(self) -> None:
         pass

@@ -38,10 +38,20 @@ OUTPUTS = ("host", "device")
 MAX_VERTICES = 2**31 - 1
 """Vertex indices are int32 on the device."""
 
-MAX_COORDINATE = 2.0**29
-"""Largest accepted |coordinate| (~5.4e8).  Kernels square cross products of
-coordinate differences in float32 (max 3.4e38): with edges up to 2**30.8,
-|c|**2 stays below 2**124."""
+SAFE_MAGNITUDE = (2.0**-6, 2.0**29)
+"""Largest |coordinate| range the kernels take as given.  Kernels square
+cross products of coordinate differences in float32 (max 3.4e38, smallest
+normal 1.2e-38): with |x| <= 2**29, |c|**2 stays below 2**124, and with a
+largest |x| >= 2**-6 every edge float32 can resolve (>= 2**-30) keeps |c|**2
+normal.  Positions outside it are scaled by an exact power of two
+(``positions``)."""
+
+CENTER_RATIO = 16.0
+"""float64 positions whose mean lies farther from the origin than this many
+times their RMS spread are centred (in float64) before rounding to float32."""
+
+SAMPLE_ROWS = 1024
+"""Rows of the evenly strided sample that decides whether to centre."""
 
 
 def choice(value, name: str, options: tuple) -> str | None:
@@ -113,11 +123,23 @@ def tolerance(value) -> float:
 
 
 def real_array(value, name: str) -> np.ndarray:
-    """``np.asarray(value)``; TypeError unless it holds real, non-boolean numbers."""
+    """``np.asarray(value)``; TypeError unless it holds real, non-boolean
+    numbers, ValueError for a masked array with masked values (np.asarray
+    would drop the mask)."""
+    unmasked(value, name)
     array = np.asarray(value)
     if array.dtype == bool or not (np.issubdtype(array.dtype, np.floating) or np.issubdtype(array.dtype, np.integer)):
         raise TypeError(f"{name} must hold real numbers; found dtype {array.dtype}")
     return array
+
+
+def unmasked(value, name: str) -> None:
+    """ValueError if ``value`` is a numpy masked array with a masked element."""
+    if isinstance(value, np.ma.MaskedArray) and np.ma.is_masked(value):
+        raise ValueError(
+            f"{name} has {int(np.ma.count_masked(value))} masked values: fill them (.filled()) "
+            "or drop their rows first; a mask is not a mesh operation"
+        )
 
 
 def as_float32(array: np.ndarray) -> np.ndarray:
@@ -126,33 +148,135 @@ def as_float32(array: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(array, dtype=np.float32)
 
 
-def finite_in_range(array: np.ndarray, name: str, locate) -> np.ndarray:
-    """Return the float32 ``array`` if every value is finite and at most
-    ``MAX_COORDINATE`` in magnitude, else raise ValueError; ``locate(bad)``
-    describes the first offending place of a boolean mask of bad values."""
-    # fast path, one BLAS pass: a finite sum of squares at most 2**57 means
-    # every value is finite and |x| <= 2**28.5 (NaN and Inf make the sum
-    # NaN or Inf); measured ~3x faster here than min and max
+def finite(array: np.ndarray, name: str, locate) -> np.ndarray:
+    """Return ``array`` (float32) if every value is finite, else raise
+    ValueError; ``locate(bad)`` describes the first offending place of a
+    boolean mask of bad values."""
     flat = array.reshape(-1)
     with np.errstate(over="ignore", invalid="ignore"):
         squares = float(np.dot(flat, flat)) if flat.size else 0.0
-    if squares <= 2.0**57:
+    # a finite sum of squares means every value is finite (one BLAS pass);
+    # an overflowing one needs the min and max (NaN propagates through both)
+    if np.isfinite(squares) or np.isfinite(float(array.min()) + float(array.max())):
         return array
-    # two whole-array reductions (NaN propagates through min/max) instead of
-    # per-element checks, which cost ~70 ms at 2M vertices; places only on failure
-    low, high = (float(array.min()), float(array.max())) if array.size else (0.0, 0.0)
-    if not (np.isfinite(low) and np.isfinite(high)):
-        raise ValueError(f"{name} must be finite in float32; {locate(~np.isfinite(array))}")
-    if max(-low, high) > MAX_COORDINATE:
-        raise ValueError(
-            f"{name} must satisfy |coordinate| <= {MAX_COORDINATE:.3g} (float32 products would overflow); "
-            f"{locate(np.abs(array) > MAX_COORDINATE)}"
-        )
+    raise ValueError(f"{name} must be finite in float32; {locate(~np.isfinite(array))}")
+
+
+def _reference_point(data: np.ndarray) -> np.ndarray | None:
+    """The float64 (D,) mean of an evenly strided sample of the (N, D)
+    ``data``, if it lies farther than CENTER_RATIO times the sample's RMS
+    spread from the origin (rounding to float32 would then lose more than
+    ~4 bits of the mesh's own extent); else None.  Within the ratio every
+    point lies within (CENTER_RATIO + 1) extents of the origin."""
+    sample = data[:: max(1, len(data) // SAMPLE_ROWS)]
+    if not len(sample):
+        return None
+    with np.errstate(over="ignore", invalid="ignore"):
+        mean = sample.mean(axis=0)
+        spread = float(np.mean(np.sum((sample - mean) ** 2, axis=1)))
+        if not (np.isfinite(mean).all() and np.isfinite(spread)):
+            return None
+        return mean if float(mean @ mean) > CENTER_RATIO**2 * spread else None
+
+
+def _magnitude(data: np.ndarray) -> float:
+    """max |value| of ``data``, or NaN when a value is not finite."""
+    if not data.size:
+        return 0.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        low, high = float(data.min()), float(data.max())
+    return max(-low, high) if np.isfinite(low) and np.isfinite(high) else float("nan")
+
+
+def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: float = 0.0, out=None):
+    """Round real ``array`` to float32 in a frame where the kernels' float32
+    products neither overflow nor underflow (docs/algorithms.md, "Scale and
+    offset"): float64 (and integer) data far from the origin relative to
+    their spread are first centred on a float64 reference point; then, if the
+    largest magnitude (``extra`` included: a heightfield's spacing) lies
+    outside SAFE_MAGNITUDE, everything is multiplied by an exact power of two
+    ``2**exponent`` that brings it into [0.5, 1).
+
+    Parameters
+    ----------
+    array : real array whose last ``columns`` values per row form a point
+    name, locate : for the error on a non-finite value (``locate(mask)``
+        describes its first place in ``array``, the caller's own values)
+    extra : a magnitude scaled with the data (0: none)
+    out : float32 C-contiguous array of ``array``'s shape to write, or None
+
+    Returns
+    -------
+    (float32 C-contiguous array, exponent): ``array`` itself when it is
+    float32 C-contiguous and needs no change (and ``out`` is None).
+    """
+    if array.dtype == np.float32:
+        data, center = np.ascontiguousarray(array), None
+    else:
+        data = np.ascontiguousarray(array, dtype=np.float64)
+        center = _reference_point(data.reshape(-1, columns))
+        if center is not None:
+            data = (data.reshape(-1, columns) - center).reshape(data.shape)
+    flat = data.reshape(-1)
+    with np.errstate(over="ignore", invalid="ignore"):
+        squares = float(np.dot(flat, flat)) if flat.size else 0.0
+    low, high = SAFE_MAGNITUDE
+    exponent = 0
+    # one BLAS pass decides the common case: sqrt(squares / n) <= max|x| <= sqrt(squares)
+    if not (flat.size * low**2 <= squares <= high**2 and (extra == 0.0 or low <= extra <= high)):
+        magnitude = _magnitude(data)
+        if not np.isfinite(magnitude):
+            raise ValueError(f"{name} must be finite; {locate(~np.isfinite(array))}")
+        magnitude = max(magnitude, extra)
+        if magnitude > 0 and not low <= magnitude <= high:
+            exponent = -int(np.frexp(magnitude)[1])  # magnitude * 2**exponent in [0.5, 1)
+    if exponent:
+        data = np.ldexp(data, exponent)  # exact in float64, and in float32 down to subnormals
+    if out is not None:
+        np.copyto(out, data, casting="unsafe")
+        return out, exponent
+    return as_float32(data), exponent
+
+
+def positions(value, name: str = "vertices", out=None) -> tuple[np.ndarray, int]:
+    """Coerce vertex positions for a normal computation (normals do not
+    change under translation and positive scaling).
+
+    Parameters
+    ----------
+    value : (V, 3) array_like of a real, non-boolean dtype; any finite values
+    name : str, used in error messages
+    out : (V, 3) float32 C-contiguous array to write, or None
+
+    Returns
+    -------
+    ((V, 3) float32 C-contiguous positions, exponent): the positions, perhaps
+    centred and multiplied by ``2**exponent`` (``safe_float32``).
+    """
+    array = _vertex_array(value, name)
+
+    def locate(bad: np.ndarray) -> str:
+        rows = bad.any(axis=1)
+        row = int(np.argmax(rows))
+        return f"row {row} is {array[row].tolist()} (found {int(rows.sum())} such rows)"
+
+    return safe_float32(array, name, locate, columns=3, out=out)
+
+
+def _vertex_array(value, name: str) -> np.ndarray:
+    array = real_array(value, name)
+    if array.size == 0 and array.ndim == 1:
+        array = array.reshape(0, 3)
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (V, 3); found shape {array.shape}")
+    if array.shape[0] > MAX_VERTICES:
+        raise ValueError(f"{name}: at most {MAX_VERTICES} vertices are supported; found {array.shape[0]}")
     return array
 
 
 def vertices(value, name: str = "vertices") -> np.ndarray:
-    """Coerce vertex positions.
+    """Coerce vertex positions as given (no change of frame: for results in
+    the caller's coordinates, such as welded points or a fitted sphere).
 
     Parameters
     ----------
@@ -161,36 +285,29 @@ def vertices(value, name: str = "vertices") -> np.ndarray:
 
     Returns
     -------
-    (V, 3) float32, C-contiguous (a copy only when a conversion is needed).
-    The values must be finite after rounding to float32 and at most
-    ``MAX_COORDINATE`` in magnitude.
+    (V, 3) float32, C-contiguous (a copy only when a conversion is needed),
+    finite after rounding to float32.
     """
-    array = real_array(value, name)
-    if array.size == 0 and array.ndim == 1:
-        array = array.reshape(0, 3)
-    if array.ndim != 2 or array.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (V, 3); found shape {array.shape}")
-    if array.shape[0] > MAX_VERTICES:
-        raise ValueError(f"{name}: at most {MAX_VERTICES} vertices are supported; found {array.shape[0]}")
-    array = as_float32(array)
+    array = as_float32(_vertex_array(value, name))
 
     def locate(bad: np.ndarray) -> str:
         rows = bad.any(axis=1)
         row = int(np.argmax(rows))
         return f"row {row} is {array[row].tolist()} (found {int(rows.sum())} such rows)"
 
-    return finite_in_range(array, name, locate)
+    return finite(array, name, locate)
 
 
 def triangles(value) -> tuple[tuple[int, ...], np.ndarray]:
     """A triangle soup: its shape, (T, 3, 3) or (3T, 3), and its corners as
-    (3T, 3) float32 checked as ``vertices``."""
+    (3T, 3) float32 ``positions`` (perhaps centred and scaled: only normals
+    are computed from them)."""
     array = real_array(value, "triangles")
     if not (array.ndim == 3 and array.shape[1:] == (3, 3)) and not (
         array.ndim == 2 and array.shape[1] == 3 and array.shape[0] % 3 == 0
     ):
         raise ValueError(f"triangles must have shape (T, 3, 3) or (3T, 3); found shape {array.shape}")
-    return array.shape, vertices(array.reshape(-1, 3), "triangles")
+    return array.shape, positions(array.reshape(-1, 3), "triangles")[0]
 
 
 def face_array(value, name: str = "faces") -> np.ndarray:
@@ -347,8 +464,8 @@ def wrap(value, shape: tuple[int, int]) -> tuple[bool, bool]:
 
 
 def spacing(value) -> tuple[float, float]:
-    """(dx, dy), each in (0, MAX_COORDINATE] and non-zero in float32, as the
-    float32-rounded values."""
+    """(dx, dy), each a finite real number > 0, as floats (a heightfield's
+    frames are scaled with their spacing: ``grid_heights``)."""
     try:
         dx, dy = value
     except (TypeError, ValueError):
@@ -356,35 +473,51 @@ def spacing(value) -> tuple[float, float]:
     steps = []
     for name, step in (("dx", dx), ("dy", dy)):
         step = real_number(step, f"spacing {name}")
-        if not 0.0 < step <= MAX_COORDINATE or np.float32(step) == 0:
-            raise ValueError(f"spacing {name} must be in (0, {MAX_COORDINATE:g}]; found {step}")
-        steps.append(float(np.float32(step)))
+        if not step > 0.0:
+            raise ValueError(f"spacing {name} must be > 0; found {step}")
+        steps.append(step)
     return (steps[0], steps[1])
 
 
 def grid_points(value, name: str = "points") -> np.ndarray:
-    """(H, W, 3) grid points as (H, W, 3) float32, C-contiguous, checked as ``vertices``."""
+    """(H, W, 3) grid points as (H, W, 3) float32 C-contiguous ``positions``
+    (perhaps centred and scaled)."""
+    unmasked(value, name)
     array = np.asarray(value)
     if array.ndim != 3 or array.shape[2] != 3:
         raise ValueError(f"{name} must have shape (H, W, 3); found shape {array.shape}")
     if array.shape[0] < 1 or array.shape[1] < 1:
         raise ValueError(f"{name} needs at least one row and one column; found shape {array.shape}")
-    return vertices(array.reshape(-1, 3), name).reshape(array.shape)
+    return positions(array.reshape(-1, 3), name)[0].reshape(array.shape)
 
 
-def grid_heights(value, name: str = "heights") -> np.ndarray:
-    """(H, W) heights as (H, W) float32, C-contiguous, finite after rounding
-    to float32 and at most MAX_COORDINATE in magnitude."""
+def grid_heights(value, spacing: tuple[float, float], name: str = "heights", out=None):
+    """Heights of a heightfield and the spacing to use with them.
+
+    Parameters
+    ----------
+    value : (H, W) real array_like, any finite values
+    spacing : (dx, dy) as validated by ``spacing``
+    out : (H, W) float32 C-contiguous array to write, or None
+
+    Returns
+    -------
+    ((H, W) float32 C-contiguous heights, (dx, dy)): float64 heights far
+    from zero relative to their spread are centred, and heights and spacing
+    are scaled together by an exact power of two when their largest
+    magnitude is outside SAFE_MAGNITUDE (``safe_float32``).
+    """
     array = real_array(value, name)
     if array.ndim != 2 or array.shape[0] < 1 or array.shape[1] < 1:
         raise ValueError(f"{name} must have shape (H, W) with H, W >= 1; found shape {array.shape}")
-    array = as_float32(array)
 
     def locate(bad: np.ndarray) -> str:
         i, j = np.unravel_index(int(np.argmax(bad)), array.shape)
         return f"{name}[{i}, {j}] is {array[i, j]} (found {int(bad.sum())} such values)"
 
-    return finite_in_range(array, name, locate)
+    heights, exponent = safe_float32(array, name, locate, columns=1, extra=max(spacing), out=out)
+    # rounded as the kernels take it, so that both backends use the same spacing
+    return heights, tuple(float(np.float32(np.ldexp(step, exponent))) for step in spacing)
 
 
 # -- approximations ------------------------------------------------------------------
@@ -461,8 +594,12 @@ def host_frame(value, frame_shape: tuple[int, ...], copy: bool) -> np.ndarray:
     return value
 
 
-def frame_values(frame: np.ndarray, heights: bool) -> np.ndarray:
-    """Finite and in range after rounding to float32 (``frame``: float32)."""
-    if heights:
-        return grid_heights(frame, "heights")
-    return vertices(frame.reshape(-1, 3), "vertices").reshape(frame.shape)
+def frame_values(frame: np.ndarray, out=None, spacing=None) -> tuple[np.ndarray, tuple | None]:
+    """A NormalsPipeline frame made safe for float32 (``positions``, or
+    ``grid_heights`` with a heightfield's ``spacing``), written into ``out``
+    (float32, the frame's shape) if given.  Returns (frame, spacing to use,
+    None for points)."""
+    if spacing is not None:
+        return grid_heights(frame, spacing, "heights", out=out)
+    flat = positions(frame.reshape(-1, 3), "vertices", None if out is None else out.reshape(-1, 3))[0]
+    return flat.reshape(frame.shape), None

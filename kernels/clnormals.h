@@ -280,7 +280,8 @@ CLN_INLINE void cln_add_pair(CLN_POSITIONS positions, int j, int k, float px, fl
 
 /* Replace s by normalize(s), or (0, 0, 0) when s is zero.  When |s|^2 would
  * leave [1e-30, 1e30], s is first scaled by 2^100 or 2^-100 (exact): any
- * float32 sum, subnormal to FLT_MAX, then has |s|^2 in [3e-30, 2e17].  Selects only, no
+ * float32 sum, subnormal to FLT_MAX, then has |s|^2 in [3e-30, 2e17]; a sum
+ * with a NaN or Inf component gives (0, 0, 0).  Selects only, no
  * branch and no library call, so that PoCL 3.0 can vectorize it. */
 CLN_INLINE void cln_normalize(float *sx, float *sy, float *sz)
 {
@@ -292,9 +293,12 @@ CLN_INLINE void cln_normalize(float *sx, float *sy, float *sz)
     z *= f;
     d = x * x + y * y + z * z;
     float r = d > 0.0f ? 1.0f / CLN_SQRT(d) : 0.0f;
-    *sx = x * r;
-    *sy = y * r;
-    *sz = z * r;
+    /* a non-finite sum (NaN or Inf in a device frame, which is not checked
+     * on the host) gives a zero row: no NaN ever leaves a kernel */
+    int finite = d <= FLT_MAX;
+    *sx = finite ? x * r : 0.0f;
+    *sy = finite ? y * r : 0.0f;
+    *sz = finite ? z * r : 0.0f;
 }
 
 /* float3 form of cln_normalize. */

@@ -27,11 +27,11 @@ TRIANGLE_F = np.array([[0, 1, 2]])
         (
             np.array([[0, 0, 0], [1, np.nan, 0], [0, 1, 0]]),
             ValueError,
-            r"finite in float32; row 1 is \[1.0, nan, 0.0\]",
+            r"vertices must be finite; row 1 is \[1.0, nan, 0.0\]",
         ),
         (np.array([[0, 0, 0], [1, 0, 0], [0, 1, np.inf]]), ValueError, "row 2"),
-        (np.array([[0, 0, 0], [1e39, 0, 0], [0, 1, 0]]), ValueError, "finite in float32; row 1"),  # inf after rounding
-        (np.array([[0, 0, 0], [1e10, 0, 0], [0, 1, 0]]), ValueError, r"\|coordinate\| <= .*row 1"),
+        # the caller's own value is quoted, not its float32 rounding
+        (np.array([[0, 0, 0], [1e300, -np.inf, 0.1], [0, 1, 0]]), ValueError, r"row 1 is \[1e\+300, -inf, 0.1\]"),
     ],
 )
 def test_bad_vertices(vertices, error, message, backend):

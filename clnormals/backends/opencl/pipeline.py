@@ -25,6 +25,7 @@ from .context import default_queue
 from .corner_normals import enqueue_corner_normals
 from .device_topology import Workspace, constants_of
 from .grid_normals import enqueue_grid_normals
+from .programs import kernels
 from .vertex_normals import enqueue_vertex_normals
 
 
@@ -38,6 +39,8 @@ class _Slot:
             self.positions = cl.Buffer(queue.context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=self.staging)
         else:
             self.positions = cl.Buffer(queue.context, flags, self.staging.nbytes)
+        # a device frame's count of unsafe rows (kernels/frame_check.cl), read back with its result
+        self.unsafe_rows = cl.Buffer(queue.context, cl.mem_flags.READ_WRITE, 4)
         self.busy: list[cl.Event] = []  # the last frame's commands that read this slot
         # that frame's host memory and buffers (the caller's positions with
         # copy=False, the result array the kernels write in place): kept alive
@@ -63,7 +66,7 @@ class Frames:
             raise ValueError("queue must be in-order: the pipeline orders its frames by the queue")
         self.topology, self.frame_shape, self.shape = topology, frame_shape, shape
         self.weighting, self.crease_angle, self.rule = weighting, crease_angle, rule
-        self.heights = isinstance(topology, Grid) and topology.spacing is not None
+        self.spacing = topology.spacing if isinstance(topology, Grid) else None
         # the topology's constants are shared with every other caller; the
         # workspace (scratch) is this pipeline's own
         self.workspace = None if isinstance(topology, Grid) else Workspace(constants_of(topology, self.queue.context))
@@ -84,26 +87,32 @@ class Frames:
         if slot.busy:
             cl.wait_for_events(slot.busy)  # the frame two back has finished with this slot
         queue = self.queue
-        positions, reads, keep = slot.positions, None, None
+        positions, reads, keep, spacing, unsafe = slot.positions, None, None, self.spacing, None
         if device_input:
             reads = [cl.enqueue_copy(queue, slot.positions, frame.data, wait_for=frame.events)]
-        elif copy:
-            np.copyto(slot.staging, frame, casting="same_kind")
-            validate.frame_values(slot.staging, self.heights)  # finite and in range, after rounding to float32
-            if not self.zero_copy:  # else the slot's buffer already wraps its staging array
-                positions, reads = buffers.upload(queue, slot.staging, slot.positions)
+            unsafe = np.zeros(1, np.int32)
+            reads = [self._count_unsafe_rows(slot, unsafe, reads)]
         else:
-            validate.frame_values(frame, self.heights)
-            keep = frame  # held by the slot until this frame's commands finish
-            # on a shared-memory device a buffer over the caller's array (~30 us, no pass over the data)
-            positions, reads = buffers.upload(queue, frame, slot.positions)
+            # finite, then centred and scaled if float32 products need it (validate.frame_values)
+            into = slot.staging if copy and slot.staging.shape == frame.shape else None
+            safe, spacing = validate.frame_values(frame, into, self.spacing)
+            if copy or safe is not frame:  # a frame that needed changing is copied, even with copy=False
+                if safe is not slot.staging:
+                    np.copyto(slot.staging, safe)
+                frame = slot.staging
+                if not self.zero_copy:  # else the slot's buffer already wraps its staging array
+                    positions, reads = buffers.upload(queue, slot.staging, slot.positions)
+            else:
+                keep = frame  # held by the slot until this frame's commands finish
+                # on a shared-memory device a buffer over the caller's array (~30 us, no pass over the data)
+                positions, reads = buffers.upload(queue, frame, slot.positions)
         if self._needs_clusters():
             self._build_clusters(vertices if device_input else frame)
         normals, value, finish = self._result(target)
-        event, finish = finish(self._enqueue(positions, normals, reads))
-        slot.busy, slot.hold = [event], (keep, positions, normals, value)
+        event, finish = finish(self._enqueue(positions, normals, reads, spacing))
+        slot.busy, slot.hold = [event], (keep, positions, normals, value, unsafe)
         self.next = 1 - self.next
-        return event, value, finish
+        return event, value, finish, unsafe
 
     def wait(self) -> None:
         """Wait for every frame in flight."""
@@ -117,10 +126,11 @@ class Frames:
         self.slots = []
         self.workspace = None
 
-    def _enqueue(self, positions: cl.Buffer, normals: cl.Buffer, wait_for) -> list[cl.Event]:
+    def _enqueue(self, positions: cl.Buffer, normals: cl.Buffer, wait_for, spacing=None) -> list[cl.Event]:
         queue, options = self.queue, {"weighting": self.weighting, "wait_for": wait_for}
         if isinstance(self.topology, Grid):
-            return enqueue_grid_normals(queue, self.topology, positions, normals, **options)
+            grid = self.topology if spacing is None else self.topology.with_spacing(spacing)
+            return enqueue_grid_normals(queue, grid, positions, normals, **options)
         if self.crease_angle is None:
             return enqueue_vertex_normals(queue, self.workspace, positions, normals, method="clusters", **options)
         return enqueue_corner_normals(
@@ -140,6 +150,20 @@ class Frames:
             frame = frame.get(self.queue)  # once per Topology and context: the layout is kept
         vertices = np.ascontiguousarray(frame, np.float32).reshape(-1, 3)
         self.workspace.constants.build_clusters(self.queue, vertices, self.weighting)
+
+    def _count_unsafe_rows(self, slot: _Slot, count: np.ndarray, wait_for) -> cl.Event:
+        """Count the slot's unsafe rows into ``count`` (1,) int32, without
+        waiting: it is read back before the frame's last event completes (an
+        in-order queue).  Returns the event the frame's kernels wait for."""
+        queue = self.queue
+        zeroed = cl.enqueue_fill_buffer(queue, slot.unsafe_rows, np.int32(0), 0, 4, wait_for=wait_for)
+        kernel = kernels(queue.context, "frame_check.cl")["count_unsafe_rows"]
+        columns = 1 if self.spacing is not None else 3
+        n_rows = self.topology.n_vertices
+        arguments = (slot.positions, slot.unsafe_rows, np.int32(columns), np.int32(n_rows))
+        counted = buffers.launch(kernel, queue, n_rows, *arguments, wait_for=[zeroed])
+        cl.enqueue_copy(queue, count, slot.unsafe_rows, is_blocking=False, wait_for=[counted])
+        return counted
 
     def _check_device_frame(self, vertices: cl_array.Array) -> cl_array.Array:
         if vertices.dtype != np.float32:
