@@ -11,6 +11,7 @@ clnormals bench [--size NAME]            the vertex-normal benchmark at one stan
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -93,7 +94,7 @@ def twist(vertices: np.ndarray, t: int) -> np.ndarray:
 
 def _demo(args) -> int:
     import clnormals
-    from clnormals import metrics
+    from clnormals import meshio, metrics
     from clnormals.backends import numpy as specification
     from clnormals.backends import opencl
     from clnormals.preview import preview
@@ -159,10 +160,8 @@ def _demo(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     # the picture uses a coarse version of the shape, twisted, so that flat facets show
     coarse_vertices, coarse_faces = demo_mesh(around=40, along=10)
-    preview(twist(coarse_vertices, 5), coarse_faces, queue=queue).save(out / "preview.png")
+    meshio.save_image(preview(twist(coarse_vertices, 5), coarse_faces, queue=queue), out / "preview.png")
     split_vertices, split_normals, split_faces, _ = clnormals.split_vertices(vertices, faces, corners)
-    from clnormals import meshio
-
     meshio.save(out / "cylinder.obj", split_vertices, split_faces, split_normals)
     print(f"wrote {out / 'preview.png'} and {out / 'cylinder.obj'} ({len(split_vertices):,} vertices after splitting)")
     return 1 if failed else 0
@@ -184,18 +183,38 @@ def _queue_for(device_index: int | None):
     return cl.CommandQueue(cl.Context([devices[device_index]]))
 
 
-def _inputs(paths: list[str]) -> list[Path]:
-    """Files named, and the readable files of folders named (sorted)."""
+def _inputs(paths: list[str]) -> tuple[list[Path], list[str]]:
+    """Files named, and the readable files of folders named (sorted); and a
+    line for each folder that cannot be listed."""
     from clnormals import meshio
 
-    found = []
+    found, failures = [], []
     for name in paths:
         path = Path(name)
         if path.is_dir():
-            found += sorted(p for p in path.iterdir() if p.suffix.lower() in meshio.READABLE and p.is_file())
+            try:
+                files = sorted(p for p in path.iterdir() if p.suffix.lower() in meshio.READABLE and p.is_file())
+            except OSError as error:
+                failures.append(f"{path}: cannot list the folder: {meshio.describe(error)}")
+                continue
+            if not files:
+                failures.append(f"{path}: no mesh files in the folder (readable: {', '.join(meshio.READABLE)})")
+            found += files
         else:
             found.append(path)
-    return found
+    return found, failures
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread like KeyboardInterrupt for SIGINT."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated
+
+
+EXIT_INTERRUPTED = {KeyboardInterrupt: 130, Terminated: 143}
+"""128 + the signal's number, as a shell reports a process stopped by it."""
 
 
 def _convert(argv) -> int:
@@ -218,40 +237,61 @@ def _convert(argv) -> int:
     parser.add_argument("--overwrite", action="store_true", help="allow writing over an input file")
     args = parser.parse_args(argv)
     options = Options(args.weighting, args.crease, args.rule, args.weld, args.backend, _queue_for(args.device))
-    inputs = _inputs(args.inputs)
-    batch = len(inputs) != 1 or Path(args.inputs[0]).is_dir()
+    inputs, failures = _inputs(args.inputs)
+    batch = len(inputs) + len(failures) != 1 or Path(args.inputs[0]).is_dir()
     if batch and not args.output:
         parser.error("several inputs need -o OUTDIR")
+    # one input and -o naming an existing folder: the file goes into it
+    into_folder = batch or (args.output is not None and Path(args.output).is_dir())
 
     def target_of(source: Path) -> Path:
-        if not batch:
-            return (
-                Path(args.output)
-                if args.output
-                else source.with_name(source.stem + "_normals" + meshio.output_suffix(source))
-            )
-        return Path(args.output) / (source.stem + meshio.output_suffix(source))
+        if into_folder:
+            return Path(args.output) / (source.stem + meshio.output_suffix(source))
+        if args.output:
+            return Path(args.output)
+        return source.with_name(source.stem + "_normals" + meshio.output_suffix(source))
 
-    failures = []
-    progress = _progress(inputs) if batch else inputs
-    for source in progress:
-        target = target_of(source)
-        try:
-            if target.resolve() == source.resolve() and not args.overwrite:
-                raise meshio.MeshFileError(f"{source}: refusing to overwrite the input (pass --overwrite)")
-            report = convert(source, target, options)
-        except (meshio.MeshFileError, ValueError, TypeError) as error:
-            message = str(error) if str(error).startswith(str(source)) else f"{source}: {error}"
-            failures.append(message.splitlines()[0])
-            _write(f"error: {failures[-1]}", batch)
-            continue
-        for line in report.lines() if not batch else report.lines()[:1]:
-            _write(line, batch)
+    for failure in failures:
+        _write(f"error: {failure}", batch)
+    done = 0
+    progress = _progress(inputs) if batch and inputs else inputs
+    try:
+        for source in progress:
+            try:
+                target = target_of(source)
+                if target.resolve() == source.resolve() and not args.overwrite:
+                    raise meshio.MeshFileError(f"{source}: refusing to overwrite the input (pass --overwrite)")
+                report = convert(source, target, options)
+            except Exception as error:  # any failure of one file is reported in one line, and the batch goes on
+                done += 1
+                failures.append(_file_failure(source, error))
+                _write(f"error: {failures[-1]}", batch)
+                continue
+            done += 1
+            for line in report.lines() if not batch else report.lines()[:1]:
+                _write(line, batch)
+    except (KeyboardInterrupt, Terminated) as stop:
+        if hasattr(progress, "close"):
+            progress.close()
+        print(f"interrupted after {done} of {len(inputs)} files", file=sys.stderr)
+        return EXIT_INTERRUPTED[type(stop)]
     if batch:
         print(f"{len(inputs) - len(failures)} of {len(inputs)} files written to {args.output}")
         for failure in failures:
             print(f"  failed: {failure}")
     return 1 if failures else 0
+
+
+def _file_failure(source: Path, error: Exception) -> str:
+    """One line naming the file and the problem.  A mesh file's own errors
+    already name it; anything else is named by its type as well (a bug of
+    ours, or of a reader, should be visible as one)."""
+    from clnormals import meshio
+
+    message = meshio.describe(error)
+    if not isinstance(error, (meshio.MeshFileError, ValueError, TypeError, OSError)):
+        message = f"{type(error).__name__}: {message}"
+    return message if message.startswith(str(source)) else f"{source}: {message}"
 
 
 def _progress(items):
@@ -267,7 +307,7 @@ def _write(line: str, batch: bool) -> None:
         try:
             from tqdm import tqdm
 
-            tqdm.write(line)
+            tqdm.write(line, file=sys.stderr if line.startswith("error:") else sys.stdout)
             return
         except ImportError:
             pass
@@ -288,10 +328,14 @@ def _preview(args) -> int:
         image = preview(
             vertices, faces, crease_angle=args.crease, weighting=args.weighting, rule=args.rule, size=args.size
         )
-    except (meshio.MeshFileError, ValueError) as error:
+    except Exception as error:
+        print(f"error: {_file_failure(Path(args.file), error)}", file=sys.stderr)
+        return 1
+    try:
+        meshio.save_image(image, args.output)
+    except meshio.MeshFileError as error:
         print(f"error: {error}", file=sys.stderr)
         return 1
-    image.save(args.output)
     print(f"wrote {args.output} ({image.size[0]} x {image.size[1]}: flat, smooth, crease {args.crease:g} deg)")
     return 0
 
@@ -309,7 +353,40 @@ def _bench(args) -> int:
 
 
 def main(argv=None) -> int:
-    argv = sys.argv[1:] if argv is None else list(argv)
+    """Run the command; returns its exit code.  No input, output path or
+    signal makes it print a traceback: a failure is one line on stderr
+    (exit 1), SIGINT / SIGTERM stop it cleanly (130 / 143), and a closed
+    stdout (``clnormals ... | head``) ends it quietly."""
+    import signal
+
+    previous = signal.signal(signal.SIGTERM, _raise_terminated) if _main_thread() else None
+    try:
+        return _main(sys.argv[1:] if argv is None else list(argv))
+    except (KeyboardInterrupt, Terminated) as stop:
+        print("interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED[type(stop)]
+    except BrokenPipeError:
+        # the reader went away: say nothing more (Python would complain again at exit)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, as a shell reports it
+    except Exception as error:  # a bug of ours or of a library: still one line
+        from clnormals import meshio
+
+        print(f"clnormals: error: {type(error).__name__}: {meshio.describe(error)}", file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def _main(argv: list[str]) -> int:
     if not argv or argv[0] not in SUBCOMMANDS:
         return _convert(argv)
     parser = argparse.ArgumentParser(prog="clnormals", description="Normals of triangle meshes on OpenCL.")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import re
 import tempfile
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,10 +34,24 @@ class LoadedMesh:
     notes: list[str] = field(default_factory=list)
 
 
+def describe(error: BaseException) -> str:
+    """One line for any exception: its message's first line, or its type's
+    name when the message is empty."""
+    if isinstance(error, OSError) and error.strerror:  # "Permission denied: out/x.obj", not "[Errno 13] ..."
+        return error.strerror + (f": {error.filename}" if error.filename else "")
+    lines = str(error).strip().splitlines()
+    return lines[0][:300] if lines else type(error).__name__
+
+
 def load(path) -> LoadedMesh:
     """Read a triangle mesh (a scene's meshes are joined, with their
     transforms applied).  Raises MeshFileError naming the file and the
-    problem: missing, unknown format, unreadable, no triangles."""
+    problem: missing, unknown format, unreadable, truncated, no triangles.
+
+    An OBJ keeps every vertex in file order, unreferenced ones included
+    (they get zero normals), so that written vertex i is read vertex i;
+    only an OBJ whose materials split it into several meshes is read as
+    trimesh reads it by default (each mesh's referenced vertices)."""
     import trimesh
 
     path = Path(path)
@@ -45,12 +60,16 @@ def load(path) -> LoadedMesh:
         raise MeshFileError(f"{path}: unknown format {suffix or '(no suffix)'!r}; readable: {', '.join(READABLE)}")
     if not path.is_file():
         raise MeshFileError(f"{path}: no such file")
+    if suffix == ".stl":
+        _check_binary_stl(path)
     try:
-        loaded = trimesh.load(path, process=False)
+        with warnings.catch_warnings():  # readers warn about what they then handle (NaN medians, ...)
+            warnings.simplefilter("ignore")
+            loaded = trimesh.load(path, process=False, **({"maintain_order": True} if suffix == ".obj" else {}))
+            if suffix == ".obj" and isinstance(loaded, trimesh.Scene) and len(loaded.geometry) > 1:
+                loaded = trimesh.load(path, process=False)  # every mesh would carry every vertex
     except Exception as error:  # trimesh raises many kinds for a corrupt file
-        raise MeshFileError(
-            f"{path}: cannot be read as {suffix[1:].upper()}: {str(error).splitlines()[0][:200]}"
-        ) from None
+        raise MeshFileError(f"{path}: cannot be read as {suffix[1:].upper()}: {describe(error)[:200]}") from None
     if isinstance(loaded, trimesh.Scene):
         meshes = [g for g in loaded.dump() if isinstance(g, trimesh.Trimesh)] if loaded.geometry else []
         loaded = trimesh.util.concatenate(meshes) if meshes else None
@@ -62,10 +81,30 @@ def load(path) -> LoadedMesh:
     polygons = _polygons(path, suffix, len(faces))
     if polygons:
         notes.append(f"{polygons:,} faces with more than 3 sides were triangulated")
-    soup = suffix == ".stl" or (
-        len(vertices) == 3 * len(faces) and np.array_equal(faces.ravel(), np.arange(len(vertices)))
-    )
-    return LoadedMesh(vertices, faces, soup, notes)
+    # only STL is a soup by format: an indexed file whose faces happen to
+    # use each vertex once keeps its vertices (and their order)
+    return LoadedMesh(vertices, faces, suffix == ".stl", notes)
+
+
+def _check_binary_stl(path: Path) -> None:
+    """MeshFileError for a binary STL whose size disagrees with its triangle
+    count (84 + 50 n bytes); an ASCII STL is left to the reader."""
+    size = path.stat().st_size
+    with open(path, "rb") as handle:
+        head = handle.read(1024)
+    if head[:5].lower() == b"solid" and b"facet" in head.lower():
+        return  # ASCII (a binary header may start with "solid" too, but has no "facet" text after it)
+    if size < 84:
+        raise MeshFileError(f"{path}: truncated: {size} of at least 84 bytes of a binary STL header")
+    count = int.from_bytes(head[80:84], "little")
+    expected = 84 + 50 * count
+    if size < expected:
+        raise MeshFileError(f"{path}: truncated: {size} of {expected} bytes (its header counts {count:,} triangles)")
+    if size > expected:
+        raise MeshFileError(
+            f"{path}: {size} bytes, but its header counts {count:,} triangles ({expected} bytes): "
+            "not a valid binary STL"
+        )
 
 
 _OBJ_POLYGON = re.compile(rb"\nf[ \t]+\S+[ \t]+\S+[ \t]+\S+[ \t]+[^\s#]")
@@ -129,16 +168,74 @@ def save(path, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> 
         normals[zero] = (0.0, 0.0, 1.0)
     mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), vertex_normals=normals, process=False)
     options = {".ply": {"vertex_normal": True}}.get(suffix, {"include_normals": True})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
-    os.close(handle)
+    temporary = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        mode = _mode_for(path)
+        handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
+        os.close(handle)
         if suffix == ".gltf":  # a .gltf names its buffers by file: write the embedded form
             data = trimesh.exchange.gltf.export_gltf(mesh.scene(), include_normals=True, embed_buffers=True)
             Path(temporary).write_bytes(data["model.gltf"])
         else:
             mesh.export(temporary, file_type=suffix[1:], **options)
+        os.chmod(temporary, mode)  # mkstemp makes it 0600
         os.replace(temporary, path)
+        temporary = None
     except Exception as error:
-        Path(temporary).unlink(missing_ok=True)
-        raise MeshFileError(f"{path}: cannot be written: {error}") from None
+        raise MeshFileError(f"{path}: cannot be written: {describe(error)}") from None
+    finally:  # also on KeyboardInterrupt and the command's SIGTERM: no temporary file is left
+        if temporary is not None:
+            Path(temporary).unlink(missing_ok=True)
+
+
+def save_image(image, path) -> None:
+    """Save a PIL image like ``save``: through a temporary file renamed into
+    place, with the usual permission bits; MeshFileError (one line) on failure."""
+    path = Path(path)
+    temporary = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        mode = _mode_for(path)
+        handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
+        os.close(handle)
+        image.save(temporary, format=_image_format(path))
+        os.chmod(temporary, mode)
+        os.replace(temporary, path)
+        temporary = None
+    except Exception as error:
+        raise MeshFileError(f"{path}: cannot be written: {describe(error)}") from None
+    finally:
+        if temporary is not None:
+            Path(temporary).unlink(missing_ok=True)
+
+
+def _image_format(path: Path) -> str:
+    from PIL import Image
+
+    Image.init()
+    name = Image.EXTENSION.get(path.suffix.lower())
+    if name is None:
+        raise MeshFileError(f"{path}: unknown image format {path.suffix or '(no suffix)'!r}; use .png")
+    return name
+
+
+def _mode_for(path: Path) -> int:
+    """The permission bits a written file gets: an existing file's own, else
+    0o666 less the process's umask (what open() would give it)."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except FileNotFoundError:
+        return 0o666 & ~_umask()
+
+
+def _umask() -> int:
+    try:  # Linux: read it without changing it (os.umask sets as it reads, racing other threads)
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask

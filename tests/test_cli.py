@@ -4,6 +4,8 @@ picture, every bad input; and diagnose()."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
@@ -15,11 +17,28 @@ from .helpers import REAL_MESHES, load_real_mesh
 
 
 def read_back(path) -> trimesh.Trimesh:
-    """The written mesh, with the normals stored in the file (not recomputed)."""
+    """The written mesh, with the normals stored in the file (not recomputed).
+    An OBJ is parsed here, line by line: trimesh's reader drops or reorders
+    unreferenced vertices, which the command keeps."""
+    if str(path).endswith(".obj"):
+        return read_obj(path)
     loaded = trimesh.load(path, process=False)
     if isinstance(loaded, trimesh.Scene):
         (loaded,) = loaded.geometry.values()
     return loaded
+
+
+def read_obj(path) -> trimesh.Trimesh:
+    """``v``, ``vn`` and ``f`` lines of an OBJ as written by the command
+    (one normal per vertex, faces ``f a//a b//b c//c``)."""
+    vertices, normals, faces = [], [], []
+    for line in Path(path).read_text(encoding="utf-8").splitlines():
+        words = line.split()
+        if words and words[0] in ("v", "vn"):
+            (vertices if words[0] == "v" else normals).append([float(w) for w in words[1:4]])
+        elif words and words[0] == "f":
+            faces.append([int(w.split("/")[0]) - 1 for w in words[1:4]])
+    return trimesh.Trimesh(vertices, faces, vertex_normals=normals, process=False)
 
 
 def noisy_sphere() -> trimesh.Trimesh:
@@ -92,11 +111,13 @@ def test_every_readable_format_is_read(suffix, tmp_path, capsys):
 @pytest.mark.skipif(not REAL_MESHES, reason="no ../shared/meshes")
 @pytest.mark.parametrize("suffix", [".obj", ".ply", ".glb"])
 def test_real_mesh_round_trip(suffix, tmp_path, capsys):
-    bunny = load_real_mesh("stanford-bunny.obj")
+    # every vertex of the file, in order: the command keeps unreferenced ones (zero normals)
+    bunny = trimesh.load(clnormals_mesh_path("stanford-bunny.obj"), process=False, maintain_order=True)
     target = tmp_path / f"bunny{suffix}"
     code, out, _ = run([clnormals_mesh_path("stanford-bunny.obj"), "-o", target], capsys)
     assert code == 0 and "223 boundary edges" in out
-    assert np.abs(read_back(target).vertex_normals - clnormals.vertex_normals(bunny)).max() <= 1e-6
+    used = np.unique(bunny.faces)  # glTF stores unreferenced vertices' zero normals as +z
+    assert np.abs(read_back(target).vertex_normals - clnormals.vertex_normals(bunny))[used].max() <= 1e-6
 
 
 def clnormals_mesh_path(name: str):
