@@ -123,7 +123,10 @@ class NormalsPipeline:
 
     Use ``submit`` / ``compute`` for single frames, ``map`` for a stream;
     ``close()`` (or a ``with`` block) waits for the work in flight and
-    releases the buffers.  A pipeline is for one thread at a time.
+    releases the buffers.  A pipeline may be shared by threads: each
+    ``submit`` (and so each frame of every ``map``) takes the pipeline's lock
+    while it enqueues, so every frame gets its own result, bit for bit the
+    one it gets alone; frames from several threads simply take turns.
     """
 
     def __init__(
@@ -161,6 +164,7 @@ class NormalsPipeline:
             self._frames = Frames(topology, self.frame_shape, self.shape, queue=queue, **options)
             self.queue = self._frames.queue
         self._closed = False
+        self._lock = threading.Lock()  # one frame enqueued at a time: the slots are used in turn
         # build the programs and upload the topology now, not in the first frame
         if topology.n_vertices and self.backend == "opencl":
             self.compute(np.zeros(self.frame_shape, np.float32))
@@ -190,10 +194,11 @@ class NormalsPipeline:
         A frame of the wrong shape, dtype or kind, non-finite positions and
         a bad ``out`` raise before anything is enqueued.
         """
-        if self._closed:
-            raise RuntimeError("this NormalsPipeline is closed")
         target = self._output(out)
-        return PendingNormals(*self._frames.submit(vertices, target, copy))
+        with self._lock:
+            if self._closed:
+                raise RuntimeError("this NormalsPipeline is closed")
+            return PendingNormals(*self._frames.submit(vertices, target, copy))
 
     def compute(self, vertices, *, out: str | np.ndarray = "host", copy: bool = True):
         """``submit(vertices, out=out, copy=copy).result()``."""
@@ -229,10 +234,11 @@ class NormalsPipeline:
     def close(self) -> None:
         """Wait for every frame in flight, then release the buffers.  Pending
         results stay available; further submits raise."""
-        if self._closed:
-            return
-        self._frames.close()
-        self._closed = True
+        with self._lock:
+            if self._closed:
+                return
+            self._frames.close()
+            self._closed = True
 
     def __del__(self) -> None:
         # a pipeline dropped without close(): its frames in flight still use
