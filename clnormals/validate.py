@@ -230,8 +230,12 @@ def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: f
         magnitude = max(magnitude, extra)
         if magnitude > 0 and not low <= magnitude <= high:
             exponent = -int(np.frexp(magnitude)[1])  # magnitude * 2**exponent in [0.5, 1)
-    if exponent:
-        data = np.ldexp(data, exponent)  # exact in float64, and in float32 down to subnormals
+    if exponent:  # exact in float64, and in float32 down to subnormals
+        limit = np.finfo(data.dtype).maxexp - 2  # 2**exponent a normal number of data's dtype
+        if -limit <= exponent <= limit:
+            data = data * data.dtype.type(2.0**exponent)  # ~6x faster here than np.ldexp
+        else:
+            data = np.ldexp(data, exponent)
     if out is not None:
         np.copyto(out, data, casting="unsafe")
         return out, exponent
