@@ -150,64 +150,128 @@ def save(path, vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> 
     """Write a mesh with per-vertex normals (unit length in float32).
 
     Written to a temporary file beside ``path`` and renamed, so a failure
-    leaves nothing behind.  glTF requires unit normals: rows that are zero
-    (isolated vertices, degenerate faces only) are written as +z there.
+    (or an interrupt) leaves nothing behind.  OBJ and PLY keep float64
+    positions exactly (OBJ to 17 significant digits, PLY as doubles: a mesh at any
+    scale or offset survives), normals exactly.  glTF stores float32
+    positions: a mesh far from the origin, or beyond float32's range, is
+    written centred and scaled under a node transform that undoes it; glTF
+    also requires unit normals, so zero rows (isolated vertices, degenerate
+    faces only) are written as +z there.
     """
-    import trimesh
-
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in WRITABLE:
         raise MeshFileError(
             f"{path}: cannot store vertex normals in {suffix or '(no suffix)'!r}; use one of {', '.join(WRITABLE)}"
         )
+    vertices = np.asarray(vertices, np.float64)
+    faces = np.asarray(faces, np.int64)
     normals = np.asarray(normals, np.float32)
-    if suffix in (".glb", ".gltf"):
-        zero = ~np.any(normals != 0, axis=1)
-        normals = normals.copy()
-        normals[zero] = (0.0, 0.0, 1.0)
-    mesh = trimesh.Trimesh(np.asarray(vertices, np.float64), np.asarray(faces), vertex_normals=normals, process=False)
-    options = {".ply": {"vertex_normal": True}}.get(suffix, {"include_normals": True})
-    temporary = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        mode = _mode_for(path)
-        handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent)
-        os.close(handle)
-        if suffix == ".gltf":  # a .gltf names its buffers by file: write the embedded form
-            data = trimesh.exchange.gltf.export_gltf(mesh.scene(), include_normals=True, embed_buffers=True)
-            Path(temporary).write_bytes(data["model.gltf"])
-        else:
-            mesh.export(temporary, file_type=suffix[1:], **options)
-        os.chmod(temporary, mode)  # mkstemp makes it 0600
-        os.replace(temporary, path)
-        temporary = None
-    except Exception as error:
-        raise MeshFileError(f"{path}: cannot be written: {describe(error)}") from None
-    finally:  # also on KeyboardInterrupt and the command's SIGTERM: no temporary file is left
-        if temporary is not None:
-            Path(temporary).unlink(missing_ok=True)
+    writers = {".obj": _write_obj, ".ply": _write_ply, ".glb": _write_gltf, ".gltf": _write_gltf}
+    _write_atomically(path, lambda temporary: writers[suffix](temporary, vertices, faces, normals, suffix))
 
 
 def save_image(image, path) -> None:
-    """Save a PIL image like ``save``: through a temporary file renamed into
-    place, with the usual permission bits; MeshFileError (one line) on failure."""
+    """Save a PIL image like ``save`` (a temporary file renamed into place,
+    the usual permission bits); MeshFileError (one line) on failure."""
     path = Path(path)
+    _write_atomically(path, lambda temporary: image.save(temporary, format=_image_format(path)))
+
+
+def _write_atomically(path: Path, write) -> None:
+    """``write(temporary)`` a file beside ``path``, give it the mode a new
+    file (or the file it replaces) would have, and rename it into place.
+    MeshFileError on any failure; the temporary file never stays behind."""
     temporary = None
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         mode = _mode_for(path)
         handle, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent)
         os.close(handle)
-        image.save(temporary, format=_image_format(path))
-        os.chmod(temporary, mode)
+        write(temporary)
+        os.chmod(temporary, mode)  # mkstemp makes it 0600
         os.replace(temporary, path)
         temporary = None
     except Exception as error:
         raise MeshFileError(f"{path}: cannot be written: {describe(error)}") from None
-    finally:
+    finally:  # also on KeyboardInterrupt and the command's SIGTERM
         if temporary is not None:
             Path(temporary).unlink(missing_ok=True)
+
+
+_ROWS_PER_CHUNK = 65536
+
+
+def _write_rows(handle, row_format: str, values: np.ndarray) -> None:
+    """``row_format % row`` for every row, formatted a chunk at a time (one
+    string format per chunk: ~10x faster here than np.savetxt)."""
+    for start in range(0, len(values), _ROWS_PER_CHUNK):
+        chunk = values[start : start + _ROWS_PER_CHUNK]
+        handle.write((row_format * len(chunk)) % tuple(chunk.ravel().tolist()))
+
+
+def _write_obj(temporary, vertices, faces, normals, _suffix) -> None:
+    with open(temporary, "w", encoding="ascii", newline="\n") as handle:
+        handle.write("# clnormals: v float64, vn float32, both exact\n")
+        _write_rows(handle, "v %.17g %.17g %.17g\n", vertices)
+        _write_rows(handle, "vn %.9g %.9g %.9g\n", normals)
+        corners = faces + 1
+        _write_rows(handle, "f %d//%d %d//%d %d//%d\n", np.repeat(corners, 2, axis=1))
+
+
+def _write_ply(temporary, vertices, faces, normals, _suffix) -> None:
+    rows = np.empty(len(vertices), [(n, "<f8") for n in "xyz"] + [(n, "<f4") for n in ("nx", "ny", "nz")])
+    for k, name in enumerate("xyz"):
+        rows[name] = vertices[:, k]
+    for k, name in enumerate(("nx", "ny", "nz")):
+        rows[name] = normals[:, k]
+    triangles = np.empty(len(faces), [("n", "u1"), ("corners", "<i4", (3,))])
+    triangles["n"] = 3
+    triangles["corners"] = faces
+    header = (
+        "ply\nformat binary_little_endian 1.0\ncomment written by clnormals\n"
+        f"element vertex {len(vertices)}\n"
+        "property double x\nproperty double y\nproperty double z\n"
+        "property float nx\nproperty float ny\nproperty float nz\n"
+        f"element face {len(faces)}\nproperty list uchar int vertex_indices\nend_header\n"
+    )
+    with open(temporary, "wb") as handle:
+        handle.write(header.encode("ascii"))
+        handle.write(rows.tobytes())
+        handle.write(triangles.tobytes())
+
+
+def _write_gltf(temporary, vertices, faces, normals, suffix) -> None:
+    import trimesh
+
+    from .validate import SAFE_MAGNITUDE, reference_point
+
+    # glTF positions are float32: they are written in the frame the kernels
+    # use (centred, scaled by a power of two: validate.safe_float32), under
+    # a node transform, a float64 JSON matrix, that puts them back
+    center = reference_point(vertices)
+    if center is not None:
+        vertices = vertices - center
+    magnitude = float(np.abs(vertices).max()) if len(vertices) else 0.0
+    exponent = 0
+    if magnitude > 0 and not SAFE_MAGNITUDE[0] <= magnitude <= SAFE_MAGNITUDE[1]:
+        exponent = -int(np.frexp(magnitude)[1])
+        vertices = np.ldexp(vertices, exponent)
+    transform = np.diag([*[float(np.ldexp(1.0, -exponent))] * 3, 1.0])
+    if center is not None:
+        transform[:3, 3] = center
+    normals = normals.copy()
+    normals[~np.any(normals != 0, axis=1)] = (0.0, 0.0, 1.0)
+    mesh = trimesh.Trimesh(vertices, faces, vertex_normals=normals, process=False)
+    scene = trimesh.Scene()
+    scene.add_geometry(mesh, transform=None if center is None and not exponent else transform)
+    # trimesh's scene bounds (not written) may overflow under a huge node scale
+    with np.errstate(over="ignore", invalid="ignore"):
+        if suffix == ".gltf":  # a .gltf names its buffers by file: write the embedded form
+            data = trimesh.exchange.gltf.export_gltf(scene, include_normals=True, embed_buffers=True)
+            Path(temporary).write_bytes(data["model.gltf"])
+        else:
+            Path(temporary).write_bytes(trimesh.exchange.gltf.export_glb(scene, include_normals=True))
 
 
 def _image_format(path: Path) -> str:

@@ -162,7 +162,7 @@ def finite(array: np.ndarray, name: str, locate) -> np.ndarray:
     raise ValueError(f"{name} must be finite in float32; {locate(~np.isfinite(array))}")
 
 
-def _reference_point(data: np.ndarray) -> np.ndarray | None:
+def reference_point(data: np.ndarray) -> np.ndarray | None:
     """The float64 (D,) mean of an evenly strided sample of the (N, D)
     ``data``, if it lies farther than CENTER_RATIO times the sample's RMS
     spread from the origin (rounding to float32 would then lose more than
@@ -214,7 +214,7 @@ def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: f
         data, center = np.ascontiguousarray(array), None
     else:
         data = np.ascontiguousarray(array, dtype=np.float64)
-        center = _reference_point(data.reshape(-1, columns))
+        center = reference_point(data.reshape(-1, columns))
         if center is not None:
             data = (data.reshape(-1, columns) - center).reshape(data.shape)
     flat = data.reshape(-1)

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 import trimesh
 
-from clnormals import cli
+import clnormals
+from clnormals import cli, meshio
 
 from .test_cli import read_obj
 
@@ -328,3 +329,52 @@ def test_a_closed_stdout_ends_quietly(tmp_path):
     reader.wait()
     assert "Traceback" not in process.stderr and "BrokenPipe" not in process.stderr, process.stderr
     assert process.returncode in (0, 141)
+
+
+# -- any finite coordinates, through the command ------------------------------------------------
+
+
+@pytest.mark.parametrize("suffix", [".obj", ".ply", ".glb"])
+@pytest.mark.parametrize(("scale", "offset"), [(1e-22, 0.0), (1.0, 6.4e9), (1e30, 0.0), (1e-300, 0.0), (1e300, 1e3)])
+def test_meshes_at_any_scale_and_offset_come_out_whole(scale, offset, suffix, tmp_path, capsys):
+    # tiny (which underflowed to zero rows), Earth-centred millimetres (which were refused), huge
+    sphere = trimesh.creation.icosphere(3)
+    vertices = sphere.vertices * scale + offset
+    source = tmp_path / "in.ply"
+    # float64 PLY (trimesh's writer rounds to float32): zero normals, which the command replaces
+    meshio.save(source, vertices, sphere.faces, np.zeros(vertices.shape, np.float32))
+    read = trimesh.load(source, process=False).vertices  # what the file holds
+    assert np.array_equal(read, vertices)
+    target = tmp_path / f"out{suffix}"
+    code, out, err = run([source, "-o", target], capsys)
+    assert code == 0, err
+    assert "0 degenerate faces" in out
+    written_vertices, normals = read_with_normals(target)
+    extent = np.ptp(read, axis=0).max()
+    tolerance = 0.0 if suffix != ".glb" else 1e-6 * extent  # glTF positions are float32 (centred, scaled)
+    assert np.abs(written_vertices - read).max() <= tolerance
+    assert angles_between(normals, clnormals.vertex_normals(sphere.vertices, sphere.faces)).max() < 1e-3
+    # and sane against trimesh's (angle-weighted) normals of the unit sphere
+    assert angles_between(normals, sphere.vertex_normals).max() < 1.0
+
+
+def read_with_normals(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (a glTF node's translation applied) and the normals stored
+    in the file.  Not ``force="mesh"``, which makes trimesh recompute them."""
+    if path.suffix == ".obj":
+        mesh = read_obj(path)
+        return np.asarray(mesh.vertices), np.asarray(mesh.vertex_normals)
+    loaded = trimesh.load(path, process=False)
+    if isinstance(loaded, trimesh.Scene):
+        (node,) = loaded.graph.nodes_geometry
+        with np.errstate(over="ignore", invalid="ignore"):  # trimesh checks a huge scale's matrix
+            transform, name = loaded.graph[node]
+        mesh = loaded.geometry[name]
+        return mesh.vertices @ transform[:3, :3].T + transform[:3, 3], np.asarray(mesh.vertex_normals)
+    return np.asarray(loaded.vertices), np.asarray(loaded.vertex_normals)
+
+
+def angles_between(a, b) -> np.ndarray:
+    from clnormals.metrics import angles_deg
+
+    return angles_deg(np.asarray(a, np.float64), np.asarray(b, np.float64))
