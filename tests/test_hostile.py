@@ -378,3 +378,27 @@ def angles_between(a, b) -> np.ndarray:
     from clnormals.metrics import angles_deg
 
     return angles_deg(np.asarray(a, np.float64), np.asarray(b, np.float64))
+
+
+# -- failures that are nobody's fault in particular ---------------------------------------------
+
+
+def test_an_unexpected_exception_with_an_empty_message_is_one_line(tmp_path, capsys, monkeypatch):
+    # the handler itself once failed on such an exception, and the batch died there
+    import clnormals.convert
+
+    def broken(source, target, options):
+        raise RuntimeError()
+
+    make(tmp_path, "a.obj", TRIANGLE.encode())
+    make(tmp_path, "b.obj", TRIANGLE.encode())
+    monkeypatch.setattr(clnormals.convert, "convert", broken)
+    code, out, err = run([tmp_path / "in", "-o", tmp_path / "out"], capsys)
+    assert code == 1 and "Traceback" not in out + err
+    assert out.count("failed: ") == 2 and "RuntimeError" in out
+
+
+def test_demo_into_an_unwritable_folder_is_one_line(capsys):
+    code, _, err = run(["demo", "--out", "/proc/1/clnormals-demo"], capsys)
+    assert code == 1
+    assert_one_line(err, "clnormals: error:")

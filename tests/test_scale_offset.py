@@ -167,3 +167,30 @@ def test_masked_arrays_are_refused():
         clnormals.vertex_normals(vertices, [[0, 1, 2]])
     unmasked = np.ma.masked_array(np.eye(3))
     assert np.isfinite(clnormals.vertex_normals(unmasked, [[0, 1, 2]], backend="numpy")).all()
+
+
+def test_device_frames_with_unsafe_rows_give_zero_rows_and_a_count(queue):
+    import pyopencl.array as cl_array
+
+    vertices, faces = procedural_mesh(1280, seed=6)
+    topology = clnormals.Topology(faces, len(vertices))
+    neighbours = np.unique(faces[(faces == 7).any(axis=1)])  # vertex 7 and its 1-ring
+    for crease_angle in (None, 30.0):
+        with clnormals.NormalsPipeline(topology, crease_angle=crease_angle, queue=queue) as pipe:
+            good = pipe.submit(cl_array.to_device(queue, vertices))
+            assert good.unsafe_rows == 0
+            expected = good.result()
+            for bad in (np.nan, np.inf, -1e30):
+                frame = vertices.copy()
+                frame[7] = (0.5, bad, 0.0)
+                pending = pipe.submit(cl_array.to_device(queue, frame))
+                result = pending.result()
+                assert pending.unsafe_rows == 1
+                assert np.isfinite(result).all(), "NaN left a kernel"
+                assert_unit_or_zero(result.reshape(-1, 3))
+                if crease_angle is None and not np.isfinite(bad):
+                    assert np.all(result[neighbours] == 0)  # their sums were not finite
+                    others = np.setdiff1d(np.arange(len(vertices)), neighbours)
+                    assert np.array_equal(result[others], expected[others])
+            # host frames are checked instead, and nothing is counted
+            assert pipe.submit(vertices).unsafe_rows == 0
