@@ -168,15 +168,25 @@ def reference_point(data: np.ndarray) -> np.ndarray | None:
     spread from the origin (rounding to float32 would then lose more than
     ~4 bits of the mesh's own extent); else None.  Within the ratio every
     point lies within (CENTER_RATIO + 1) extents of the origin."""
-    sample = data[:: max(1, len(data) // SAMPLE_ROWS)]
+    sample = np.ascontiguousarray(data[:: max(1, len(data) // SAMPLE_ROWS)], dtype=np.float64)
     if not len(sample):
         return None
-    with np.errstate(over="ignore", invalid="ignore"):
-        mean = sample.mean(axis=0)
-        spread = float(np.mean(np.sum((sample - mean) ** 2, axis=1)))
-        if not (np.isfinite(mean).all() and np.isfinite(spread)):
-            return None
-        return mean if float(mean @ mean) > CENTER_RATIO**2 * spread else None
+    flat = sample.reshape(-1)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        # BLAS passes (a dot, a gemv): numpy's axis-0 reductions cost ~10x more on such small arrays
+        mean_square = float(np.dot(flat, flat)) / len(sample)
+        scale = 1.0
+        if not 1e-280 < mean_square < 1e280:  # squares over- or underflow: decide on the sample scaled to ~1
+            scale = _magnitude(flat)
+            if not (np.isfinite(scale) and scale > 0):
+                return None  # no offset to remove (a non-finite value is reported by the caller)
+            flat = flat / scale
+            mean_square = float(np.dot(flat, flat)) / len(sample)
+        mean = np.full(len(sample), 1.0 / len(sample)) @ flat.reshape(sample.shape)
+    offset = float(mean @ mean)
+    # the spread by cancellation: far from the origin it is noise far below
+    # offset / CENTER_RATIO**2, so the decision stands
+    return mean * scale if offset > CENTER_RATIO**2 * (mean_square - offset) else None
 
 
 def _magnitude(data: np.ndarray) -> float:
@@ -239,7 +249,8 @@ def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: f
     if out is not None:
         np.copyto(out, data, casting="unsafe")
         return out, exponent
-    return as_float32(data), exponent
+    # in range now: the conversion cannot overflow (and needs no errstate, ~4 us)
+    return np.ascontiguousarray(data, dtype=np.float32), exponent
 
 
 def positions(value, name: str = "vertices", out=None) -> tuple[np.ndarray, int]:
