@@ -219,7 +219,7 @@ EXIT_INTERRUPTED = {KeyboardInterrupt: 130, Terminated: 143}
 
 def _convert(argv) -> int:
     from clnormals import meshio
-    from clnormals.convert import Options, convert
+    from clnormals.convert import Options, convert, failure_line
 
     parser = argparse.ArgumentParser(
         prog="clnormals",
@@ -235,7 +235,15 @@ def _convert(argv) -> int:
     parser.add_argument("--backend", default="opencl", choices=BACKENDS)
     parser.add_argument("--device", type=int, metavar="N", help="OpenCL device N of clnormals info")
     parser.add_argument("--overwrite", action="store_true", help="allow writing over an input file")
+    parser.add_argument("--scheduler", metavar="ADDRESS", help="run the batch on this Dask cluster (clnormals[dask])")
+    parser.add_argument("--workers", type=int, metavar="N", help="run the batch on N local Dask worker processes")
     args = parser.parse_args(argv)
+    if args.scheduler or args.workers is not None:
+        if not args.output:
+            parser.error("--scheduler and --workers need -o OUTDIR")
+        if args.workers is not None and args.workers < 1:
+            parser.error("--workers needs N >= 1")
+        return _convert_on_dask(args)
     options = Options(args.weighting, args.crease, args.rule, args.weld, args.backend, _queue_for(args.device))
     inputs, failures = _inputs(args.inputs)
     batch = len(inputs) + len(failures) != 1 or Path(args.inputs[0]).is_dir()
@@ -264,7 +272,7 @@ def _convert(argv) -> int:
                 report = convert(source, target, options)
             except Exception as error:  # any failure of one file is reported in one line, and the batch goes on
                 done += 1
-                failures.append(_file_failure(source, error))
+                failures.append(failure_line(source, error))
                 _write(f"error: {failures[-1]}", batch)
                 continue
             done += 1
@@ -282,16 +290,50 @@ def _convert(argv) -> int:
     return 1 if failures else 0
 
 
-def _file_failure(source: Path, error: Exception) -> str:
-    """One line naming the file and the problem.  A mesh file's own errors
-    already name it; anything else is named by its type as well (a bug of
-    ours, or of a reader, should be visible as one)."""
-    from clnormals import meshio
+def _convert_on_dask(args) -> int:
+    """The batch as Dask tasks, one file each (clnormals.dask.convert_files),
+    on the cluster at ``--scheduler`` or on ``--workers`` local processes."""
+    try:
+        from distributed import Client, LocalCluster
 
-    message = meshio.describe(error)
-    if not isinstance(error, (meshio.MeshFileError, ValueError, TypeError, OSError)):
-        message = f"{type(error).__name__}: {message}"
-    return message if message.startswith(str(source)) else f"{source}: {message}"
+        from clnormals.dask import convert_files
+    except ImportError:
+        print("error: --scheduler and --workers need Dask: pip install 'clnormals[dask]'", file=sys.stderr)
+        return 1
+    inputs, failures = _inputs(args.inputs)
+    for failure in failures:
+        print(f"error: {failure}", file=sys.stderr)
+    options = {"weighting": args.weighting, "crease": args.crease, "rule": args.rule, "weld": args.weld}
+    cluster = None
+    try:
+        if args.scheduler:
+            client = Client(args.scheduler, timeout="30s")
+        else:
+            cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=":0")
+            client = Client(cluster)
+    except OSError as error:
+        print(f"error: cannot reach the Dask scheduler {args.scheduler}: {error}", file=sys.stderr)
+        return 1
+    try:
+        with client:
+            workers = len(client.scheduler_info()["workers"])
+            print(f"{len(inputs)} files on {workers} Dask workers ({client.scheduler.address})")
+            reports = convert_files(
+                inputs, args.output, client=client, device=args.device, backend=args.backend, **options
+            )
+    except (KeyboardInterrupt, Terminated) as stop:
+        print(f"interrupted; files already written stay in {args.output}", file=sys.stderr)
+        return EXIT_INTERRUPTED[type(stop)]
+    finally:
+        if cluster is not None:
+            cluster.close()
+    for report in reports:
+        print(report.lines[0] if report.ok else f"error: {report.error}", file=sys.stdout if report.ok else sys.stderr)
+    failures += [report.error for report in reports if not report.ok]
+    print(f"{sum(report.ok for report in reports)} of {len(inputs)} files written to {args.output}")
+    for failure in failures:
+        print(f"  failed: {failure}")
+    return 1 if failures else 0
 
 
 def _progress(items):
@@ -316,6 +358,7 @@ def _write(line: str, batch: bool) -> None:
 
 def _preview(args) -> int:
     from clnormals import meshio
+    from clnormals.convert import failure_line
     from clnormals.preview import preview
     from clnormals.weld import weld
 
@@ -329,7 +372,7 @@ def _preview(args) -> int:
             vertices, faces, crease_angle=args.crease, weighting=args.weighting, rule=args.rule, size=args.size
         )
     except Exception as error:
-        print(f"error: {_file_failure(Path(args.file), error)}", file=sys.stderr)
+        print(f"error: {failure_line(Path(args.file), error)}", file=sys.stderr)
         return 1
     try:
         meshio.save_image(image, args.output)

@@ -107,3 +107,13 @@ def _device_name(options: Options) -> str:
 
     queue = options.queue or default_queue()
     return queue.device.name.strip()
+
+
+def failure_line(source, error: Exception) -> str:
+    """One line naming the file and the problem.  A mesh file's own errors
+    already name it; anything else is named by its type as well (a bug of
+    ours, or of a reader, should be visible as one)."""
+    message = meshio.describe(error)
+    if not isinstance(error, (meshio.MeshFileError, ValueError, TypeError, OSError)):
+        message = f"{type(error).__name__}: {message}"
+    return message if message.startswith(str(source)) else f"{source}: {message}"

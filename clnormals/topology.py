@@ -66,6 +66,17 @@ class Topology:
         self.faces = _frozen(validate.faces(faces, n_vertices))
         self.n_vertices = n_vertices
 
+    def __getstate__(self) -> dict:
+        # pickled (to a Dask worker, a process pool) as its faces alone: the
+        # derived arrays are rebuilt where they are needed, and the device
+        # layouts belong to a context, never to the object
+        return {"faces": np.asarray(self.faces), "n_vertices": self.n_vertices, "reorder": self.reorder}
+
+    def __setstate__(self, state: dict) -> None:
+        self.faces = _frozen(np.ascontiguousarray(state["faces"], dtype=np.int32))
+        self.n_vertices = int(state["n_vertices"])
+        self.reorder = state["reorder"]
+
     @classmethod
     def from_mesh(cls, mesh, **kwargs) -> Topology:
         """Topology of a ``trimesh.Trimesh`` (its faces and vertex count)."""
