@@ -10,7 +10,8 @@ array of normals with the same T chunks.  Each chunk runs through one
 into the chunk's result), not one call per frame from Python.  The topology
 is one key of the graph: each worker receives it once, and keeps one
 pipeline per (topology, options), so its arrays are uploaded once per worker
-process, whatever the number of chunks.  OpenCL contexts and programs are
+process, whatever the number of chunks and computations (topologies are
+known by content, ``Topology.token``).  OpenCL contexts and programs are
 built lazily, once per process, as everywhere in clnormals.
 
 Files: ``convert_files`` runs the command's conversion of each file as a
@@ -20,9 +21,9 @@ file; a bad file is reported, never raised out of the batch.
 
 from __future__ import annotations
 
+import collections
 import threading
 import warnings
-import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -106,8 +107,9 @@ def _normals(frames, topology, result_shape: tuple[int, ...], **options):
     options.setdefault("rule", "cone")
     frame_shape = topology.frame_shape if isinstance(topology, Grid) else (topology.n_vertices, 3)
     frames = _whole_frames(frames, frame_shape)
-    # one key for the topology (or grid): each worker fetches it once
-    shared = dask.delayed(topology, pure=False)
+    # one key for the topology (or grid), named by its content: each worker
+    # fetches it once per computation, and uploads it once per process
+    shared = dask.delayed(topology, pure=True)
     parts = [
         da.from_delayed(
             dask.delayed(_chunk_normals, pure=True)(block, shared, options),
@@ -145,25 +147,37 @@ def _whole_frames(frames, frame_shape: tuple[int, ...]):
 
 
 _lock = threading.Lock()
-_pipelines: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # topology -> {options: NormalsPipeline}
+_KEPT_TOPOLOGIES = 4
+"""Topologies whose pipelines (and device layouts) a worker keeps, least
+recently used first out."""
+_kept: collections.OrderedDict = collections.OrderedDict()  # key -> (topology, {options: NormalsPipeline})
 _counts = {"topologies": 0, "pipelines": 0, "chunks": 0}
 
 
 def _pipeline(topology, options: dict):
     """This process's pipeline for ``topology`` and ``options``, made once
-    (its topology uploaded once), shared by the process's threads (a
-    NormalsPipeline may be: each submit enqueues under its lock)."""
+    and shared by the process's threads (a NormalsPipeline may be: each
+    submit enqueues under its lock).  Topologies are known by content
+    (``Topology.token``), so a later computation with the same topology,
+    shipped again in its graph, finds its arrays and cluster layout already
+    on the device."""
     from .pipeline import NormalsPipeline
 
-    key = tuple(sorted(options.items()))
+    key = topology.token if isinstance(topology, Topology) else topology
+    options_key = tuple(sorted(options.items()))
     with _lock:
-        known = _pipelines.get(topology)
-        if known is None:
-            known = _pipelines[topology] = {}
+        if key not in _kept:
+            _kept[key] = (topology, {})
             _counts["topologies"] += 1
-        pipe = known.get(key)
+            if len(_kept) > _KEPT_TOPOLOGIES:
+                _, (_, evicted) = _kept.popitem(last=False)
+                for old in evicted.values():
+                    old.close()
+        _kept.move_to_end(key)
+        known, pipes = _kept[key]
+        pipe = pipes.get(options_key)
         if pipe is None:
-            pipe = known[key] = NormalsPipeline(topology, **options)
+            pipe = pipes[options_key] = NormalsPipeline(known, **options)
             _counts["pipelines"] += 1
         _counts["chunks"] += 1
         return pipe
@@ -182,9 +196,9 @@ def _chunk_normals(block: np.ndarray, topology, options: dict) -> np.ndarray:
 
 
 def worker_counts() -> dict[str, int]:
-    """In this process: how many distinct topologies chunks have received
-    (each one shipped here once), pipelines made (each one upload), and
-    chunks computed.  For tests and reports: ``client.run(worker_counts)``."""
+    """In this process: how many distinct topologies were uploaded (each
+    once, whatever the chunks and computations), pipelines made, and chunks
+    computed.  For tests and reports: ``client.run(worker_counts)``."""
     with _lock:
         return dict(_counts)
 

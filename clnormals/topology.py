@@ -15,6 +15,7 @@ are read-only: a Topology never changes after it is made.
 
 from __future__ import annotations
 
+import hashlib
 from functools import cached_property
 
 import numpy as np
@@ -66,16 +67,30 @@ class Topology:
         self.faces = _frozen(validate.faces(faces, n_vertices))
         self.n_vertices = n_vertices
 
+    @cached_property
+    def token(self) -> str:
+        """A digest of what defines the topology (faces, vertex count,
+        reorder): equal for equal topologies, in any process.  A Dask worker
+        keeps its device layouts by it (clnormals.dask)."""
+        digest = hashlib.blake2b(np.ascontiguousarray(self.faces).tobytes(), digest_size=20)
+        digest.update(f"{self.n_vertices}:{self.reorder}".encode())
+        return digest.hexdigest()
+
+    def __dask_tokenize__(self):
+        return ("clnormals.Topology", self.token)
+
     def __getstate__(self) -> dict:
         # pickled (to a Dask worker, a process pool) as its faces alone: the
         # derived arrays are rebuilt where they are needed, and the device
         # layouts belong to a context, never to the object
-        return {"faces": np.asarray(self.faces), "n_vertices": self.n_vertices, "reorder": self.reorder}
+        state = {"faces": np.asarray(self.faces), "n_vertices": self.n_vertices, "reorder": self.reorder}
+        return {**state, "token": self.token}
 
     def __setstate__(self, state: dict) -> None:
         self.faces = _frozen(np.ascontiguousarray(state["faces"], dtype=np.int32))
         self.n_vertices = int(state["n_vertices"])
         self.reorder = state["reorder"]
+        self.token = state["token"]
 
     @classmethod
     def from_mesh(cls, mesh, **kwargs) -> Topology:

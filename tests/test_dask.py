@@ -73,9 +73,13 @@ def test_chunks_on_two_workers_equal_the_pipeline_bit_for_bit(kind, client):
     assert computed.tobytes() == expected.tobytes()
     chunks = sum(after[w]["chunks"] - before[w]["chunks"] for w in after)
     assert chunks == 12
-    # the topology reached each worker once, not once per chunk (12 chunks)
+    # the topology was uploaded once per worker, not once per chunk (12 chunks)...
     assert all(count <= 1 for count in shipped(before, after).values()), shipped(before, after)
-    assert sum(shipped(before, after).values()) >= 1
+    assert all(after[w]["topologies"] >= 1 for w in after if after[w]["chunks"] > before[w]["chunks"])
+    # ...and not again for a later computation: workers know it by content
+    again = cd.vertex_normals(da.from_array(frames[::-1], chunks=(4, -1, -1)), topology).compute()
+    assert again.tobytes() == serial(frames[::-1], topology).tobytes()
+    assert set(shipped(after, counts(client)).values()) == {0}
 
 
 def test_grids_and_heightfields_on_two_workers(client):
