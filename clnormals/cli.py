@@ -307,7 +307,7 @@ def _convert_on_dask(args) -> int:
     cluster = None
     try:
         if args.scheduler:
-            client = Client(args.scheduler, timeout="30s")
+            client = Client(args.scheduler, timeout="10s")
         else:
             cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=":0")
             client = Client(cluster)

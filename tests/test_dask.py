@@ -179,3 +179,18 @@ def test_the_command_on_two_local_workers(tmp_path, capsys):
     assert code == 1 and "3 of 4 files written" in out and "on 2 Dask workers" in out, err
     assert "corrupt.ply" in err and "Traceback" not in out + err
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["mesh0.obj", "mesh1.obj", "mesh2.obj"]
+
+
+def test_the_command_on_a_running_cluster(client, tmp_path, capsys):
+    from clnormals import cli
+
+    batch(tmp_path, 2)
+    code = cli.main([str(tmp_path / "in"), "-o", str(tmp_path / "out"), "--scheduler", client.scheduler.address])
+    out, err = capsys.readouterr()
+    assert code == 1 and "2 of 3 files written" in out and "on 2 Dask workers" in out, err
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["mesh0.obj", "mesh1.obj"]
+    # the cluster is the caller's: still up after the command
+    assert len(client.scheduler_info()["workers"]) == 2
+    code = cli.main([str(tmp_path / "in"), "-o", str(tmp_path / "out2"), "--scheduler", "tcp://127.0.0.1:1"])
+    _, err = capsys.readouterr()
+    assert code == 1 and "cannot reach the Dask scheduler" in err and "Traceback" not in err
