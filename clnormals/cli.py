@@ -237,7 +237,13 @@ def _convert(argv) -> int:
     parser.add_argument("--overwrite", action="store_true", help="allow writing over an input file")
     parser.add_argument("--scheduler", metavar="ADDRESS", help="run the batch on this Dask cluster (clnormals[dask])")
     parser.add_argument("--workers", type=int, metavar="N", help="run the batch on N local Dask worker processes")
+    parser.add_argument("--frames", metavar="A:B", help="USD: only the time samples from A to B (inclusive)")
+    parser.add_argument("--subdivided", action="store_true", help="USD: also meshes marked for subdivision")
     args = parser.parse_args(argv)
+    if any(Path(name).suffix.lower() in USD_SUFFIXES for name in args.inputs):
+        if len(args.inputs) != 1:
+            parser.error("a USD file is converted on its own: give one input")
+        return _convert_usd(args, parser)
     if args.scheduler or args.workers is not None:
         if not args.output:
             parser.error("--scheduler and --workers need -o OUTDIR")
@@ -288,6 +294,52 @@ def _convert(argv) -> int:
         for failure in failures:
             print(f"  failed: {failure}")
     return 1 if failures else 0
+
+
+USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
+
+
+def _convert_usd(args, parser) -> int:
+    """Normals at every time sample of a USD file's meshes (clnormals.usd)."""
+    from clnormals.convert import failure_line
+
+    source = Path(args.inputs[0])
+    time_range = None
+    if args.frames:
+        try:
+            first, last = (float(part) for part in args.frames.split(":"))
+        except ValueError:
+            parser.error(f"--frames needs A:B (two time codes); found {args.frames!r}")
+        time_range = (first, last)
+    suffix = ".usdc" if source.suffix.lower() == ".usdz" else source.suffix
+    target = Path(args.output) if args.output else source.with_name(source.stem + "_normals" + suffix)
+    if target.is_dir():
+        target = target / (source.stem + suffix)
+    try:
+        from clnormals import usd
+    except ImportError:
+        print("error: USD files need usd-core: pip install 'clnormals[usd]'", file=sys.stderr)
+        return 1
+    try:
+        report = usd.add_normals(
+            source,
+            target,
+            weighting=args.weighting,
+            crease_angle=args.crease,
+            rule=args.rule,
+            time_range=time_range,
+            subdivided=args.subdivided,
+            overwrite=args.overwrite,
+            progress=True,
+            queue=_queue_for(args.device),
+        )
+    except Exception as error:
+        print(f"error: {failure_line(source, error)}", file=sys.stderr)
+        return 1
+    print(f"{source}: wrote {target}")
+    for line in report.lines():
+        print(line)
+    return 0 if any(prim.samples for prim in report.prims) else 1
 
 
 def _convert_on_dask(args) -> int:
