@@ -81,7 +81,7 @@ def main() -> None:
         points = UsdGeom.Mesh(stage.GetPrimAtPath("/Bunny")).GetPointsAttr()
         start = time.perf_counter()
         for t in range(args.frames):
-            np.asarray(points.Get(t), np.float32)
+            float(np.asarray(points.Get(t), np.float32).sum())  # touched, not only mapped
         rows["  reading the points alone"] = time.perf_counter() - start
         scratch = Usd.Stage.CreateNew(str(folder / "scratch.usdc"))
         normals = UsdGeom.Mesh.Define(scratch, "/Bunny").GetNormalsAttr()
@@ -96,7 +96,8 @@ def main() -> None:
         print("|---|---|---|---|")
         for name, seconds in rows.items():
             print(f"| {name} | {seconds:.2f} | {args.frames / seconds:.1f} | {100 * seconds / total:.0f}% |")
-        written = UsdGeom.Mesh(Usd.Stage.Open(str(target)).GetPrimAtPath("/Bunny")).GetNormalsAttr()
+        reopened = Usd.Stage.Open(str(target))  # held: a prim is valid only while its stage lives
+        written = UsdGeom.Mesh(reopened.GetPrimAtPath("/Bunny")).GetNormalsAttr()
         assert np.abs(np.asarray(written.Get(args.frames - 1)) - results[-1]).max() <= 1e-6
     finally:
         shutil.rmtree(folder, ignore_errors=True)

@@ -155,9 +155,11 @@ def add_normals(
     report.device = _device_name(queue)
     if save_as is not None:
         try:
-            stage.GetRootLayer().Save()
+            saved = stage.GetRootLayer().Save()
         except Exception as error:
             raise UsdError(f"{save_as}: cannot be written: {error}") from None
+        if not saved:
+            raise UsdError(f"{save_as}: cannot be written (USD refused to save the layer)")
     return report
 
 
