@@ -159,3 +159,14 @@ def machine() -> dict:
         "device": device_text,
         "load_average": os.getloadavg(),
     }
+
+
+def twisted(vertices: np.ndarray, t: int) -> np.ndarray:
+    """Frame t of a deforming-mesh benchmark: (V, 3) float32 ``vertices``
+    twisted about z, by an angle that grows with height and varies with t
+    (frame t from t alone, so that any process can make any frame)."""
+    z = vertices[:, 2]
+    angle = 0.8 * np.sin(0.05 * t) * (z - z.min()) / np.ptp(z)
+    c, s = np.cos(angle), np.sin(angle)
+    x, y = vertices[:, 0], vertices[:, 1]
+    return np.column_stack([c * x - s * y, s * x + c * y, z]).astype(np.float32)

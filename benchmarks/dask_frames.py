@@ -31,18 +31,9 @@ import clnormals
 import clnormals.dask as cd
 
 try:
-    from benchmarks.common import SHARED_MESHES, copy_bandwidth, machine, standard_mesh
+    from benchmarks.common import SHARED_MESHES, copy_bandwidth, machine, standard_mesh, twisted
 except ImportError:
-    from common import SHARED_MESHES, copy_bandwidth, machine, standard_mesh
-
-
-def twisted(vertices: np.ndarray, t: int) -> np.ndarray:
-    """Frame t: a twist about z that grows with height and with t (float32)."""
-    z = vertices[:, 2]
-    angle = 0.8 * np.sin(0.05 * t) * (z - z.min()) / np.ptp(z)
-    c, s = np.cos(angle), np.sin(angle)
-    x, y = vertices[:, 0], vertices[:, 1]
-    return np.column_stack([c * x - s * y, s * x + c * y, z]).astype(np.float32)
+    from common import SHARED_MESHES, copy_bandwidth, machine, standard_mesh, twisted
 
 
 def frame_block(block_info, vertices) -> np.ndarray:

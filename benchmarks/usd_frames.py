@@ -22,17 +22,9 @@ import clnormals
 import clnormals.usd as cu
 
 try:
-    from benchmarks.common import copy_bandwidth, machine, standard_mesh
+    from benchmarks.common import copy_bandwidth, machine, standard_mesh, twisted
 except ImportError:
-    from common import copy_bandwidth, machine, standard_mesh
-
-
-def twisted(vertices: np.ndarray, t: int) -> np.ndarray:
-    z = vertices[:, 2]
-    angle = 0.8 * np.sin(0.05 * t) * (z - z.min()) / np.ptp(z)
-    c, s = np.cos(angle), np.sin(angle)
-    x, y = vertices[:, 0], vertices[:, 1]
-    return np.column_stack([c * x - s * y, s * x + c * y, z]).astype(np.float32)
+    from common import copy_bandwidth, machine, standard_mesh, twisted
 
 
 def write_cache(path: Path, vertices: np.ndarray, faces: np.ndarray, n_frames: int) -> None:

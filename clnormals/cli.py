@@ -267,7 +267,7 @@ def _convert(argv) -> int:
 
     for failure in failures:
         _write(f"error: {failure}", batch)
-    done = 0
+    done = written = 0
     progress = _progress(inputs) if batch and inputs else inputs
     try:
         for source in progress:
@@ -282,6 +282,7 @@ def _convert(argv) -> int:
                 _write(f"error: {failures[-1]}", batch)
                 continue
             done += 1
+            written += 1
             for line in report.lines() if not batch else report.lines()[:1]:
                 _write(line, batch)
     except (KeyboardInterrupt, Terminated) as stop:
@@ -290,10 +291,15 @@ def _convert(argv) -> int:
         print(f"interrupted after {done} of {len(inputs)} files", file=sys.stderr)
         return EXIT_INTERRUPTED[type(stop)]
     if batch:
-        print(f"{len(inputs) - len(failures)} of {len(inputs)} files written to {args.output}")
-        for failure in failures:
-            print(f"  failed: {failure}")
+        _summary(written, len(inputs), args.output, failures)
     return 1 if failures else 0
+
+
+def _summary(written: int, total: int, output, failures: list[str]) -> None:
+    """A batch's last lines: how many files were written, then each failure."""
+    print(f"{written} of {total} files written to {output}")
+    for failure in failures:
+        print(f"  failed: {failure}")
 
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
@@ -382,9 +388,7 @@ def _convert_on_dask(args) -> int:
     for report in reports:
         print(report.lines[0] if report.ok else f"error: {report.error}", file=sys.stdout if report.ok else sys.stderr)
     failures += [report.error for report in reports if not report.ok]
-    print(f"{sum(report.ok for report in reports)} of {len(inputs)} files written to {args.output}")
-    for failure in failures:
-        print(f"  failed: {failure}")
+    _summary(sum(report.ok for report in reports), len(inputs), args.output, failures)
     return 1 if failures else 0
 
 

@@ -244,19 +244,12 @@ def _write_ply(temporary, vertices, faces, normals, _suffix) -> None:
 def _write_gltf(temporary, vertices, faces, normals, suffix) -> None:
     import trimesh
 
-    from .validate import SAFE_MAGNITUDE, reference_point
+    from .validate import row_locator, safe_frame
 
     # glTF positions are float32: they are written in the frame the kernels
-    # use (centred, scaled by a power of two: validate.safe_float32), under
-    # a node transform, a float64 JSON matrix, that puts them back
-    center = reference_point(vertices)
-    if center is not None:
-        vertices = vertices - center
-    magnitude = float(np.abs(vertices).max()) if len(vertices) else 0.0
-    exponent = 0
-    if magnitude > 0 and not SAFE_MAGNITUDE[0] <= magnitude <= SAFE_MAGNITUDE[1]:
-        exponent = -int(np.frexp(magnitude)[1])
-        vertices = np.ldexp(vertices, exponent)
+    # use (centred, scaled by a power of two), under a node transform, a
+    # float64 JSON matrix, that puts them back
+    vertices, center, exponent = safe_frame(vertices, "vertices", row_locator(vertices), columns=3)
     transform = np.diag([*[float(np.ldexp(1.0, -exponent))] * 3, 1.0])
     if center is not None:
         transform[:3, 3] = center

@@ -157,7 +157,7 @@ def finite(array: np.ndarray, name: str, locate) -> np.ndarray:
         squares = float(np.dot(flat, flat)) if flat.size else 0.0
     # a finite sum of squares means every value is finite (one BLAS pass);
     # an overflowing one needs the min and max (NaN propagates through both)
-    if np.isfinite(squares) or np.isfinite(float(array.min()) + float(array.max())):
+    if np.isfinite(squares) or np.isfinite(_magnitude(array)):
         return array
     raise ValueError(f"{name} must be finite in float32; {locate(~np.isfinite(array))}")
 
@@ -198,14 +198,14 @@ def _magnitude(data: np.ndarray) -> float:
     return max(-low, high) if np.isfinite(low) and np.isfinite(high) else float("nan")
 
 
-def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: float = 0.0, out=None):
-    """Round real ``array`` to float32 in a frame where the kernels' float32
-    products neither overflow nor underflow (docs/algorithms.md, "Scale and
-    offset"): float64 (and integer) data far from the origin relative to
-    their spread are first centred on a float64 reference point; then, if the
-    largest magnitude (``extra`` included: a heightfield's spacing) lies
-    outside SAFE_MAGNITUDE, everything is multiplied by an exact power of two
-    ``2**exponent`` that brings it into [0.5, 1).
+def safe_frame(array: np.ndarray, name: str, locate, *, columns: int, extra: float = 0.0):
+    """The frame in which the kernels' float32 products neither overflow nor
+    underflow (docs/algorithms.md, "Scale and offset"): float64 (and
+    integer) data far from the origin relative to their spread are centred
+    on a float64 reference point; then, if the largest magnitude (``extra``
+    included: a heightfield's spacing) lies outside SAFE_MAGNITUDE,
+    everything is multiplied by the exact power of two ``2**exponent`` that
+    brings it into [0.5, 1).
 
     Parameters
     ----------
@@ -213,12 +213,12 @@ def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: f
     name, locate : for the error on a non-finite value (``locate(mask)``
         describes its first place in ``array``, the caller's own values)
     extra : a magnitude scaled with the data (0: none)
-    out : float32 C-contiguous array of ``array``'s shape to write, or None
 
     Returns
     -------
-    (float32 C-contiguous array, exponent): ``array`` itself when it is
-    float32 C-contiguous and needs no change (and ``out`` is None).
+    (data, center, exponent): ``data`` C-contiguous, float32 for float32
+    input (``array`` itself when nothing changes), else float64;
+    ``center`` the (columns,) float64 point subtracted, or None.
     """
     if array.dtype == np.float32:
         data, center = np.ascontiguousarray(array), None
@@ -246,6 +246,23 @@ def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: f
             data = data * data.dtype.type(2.0**exponent)  # ~6x faster here than np.ldexp
         else:
             data = np.ldexp(data, exponent)
+    return data, center, exponent
+
+
+def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: float = 0.0, out=None):
+    """``array`` in its ``safe_frame``, rounded to float32.
+
+    Parameters
+    ----------
+    array, name, locate, columns, extra : as for ``safe_frame``
+    out : float32 C-contiguous array of ``array``'s shape to write, or None
+
+    Returns
+    -------
+    (float32 C-contiguous array, exponent): ``array`` itself when it is
+    float32 C-contiguous and needs no change (and ``out`` is None).
+    """
+    data, _, exponent = safe_frame(array, name, locate, columns=columns, extra=extra)
     if out is not None:
         np.copyto(out, data, casting="unsafe")
         return out, exponent
@@ -269,13 +286,20 @@ def positions(value, name: str = "vertices", out=None) -> tuple[np.ndarray, int]
     centred and multiplied by ``2**exponent`` (``safe_float32``).
     """
     array = _vertex_array(value, name)
+    return safe_float32(array, name, row_locator(array), columns=3, out=out)
+
+
+def row_locator(array: np.ndarray):
+    """``locate(bad)`` for the errors above: the first row of the (N, 3)
+    ``array`` with a bad value (``bad``: a boolean mask of its shape), with
+    the caller's own values, and how many such rows there are."""
 
     def locate(bad: np.ndarray) -> str:
         rows = bad.any(axis=1)
         row = int(np.argmax(rows))
         return f"row {row} is {array[row].tolist()} (found {int(rows.sum())} such rows)"
 
-    return safe_float32(array, name, locate, columns=3, out=out)
+    return locate
 
 
 def _vertex_array(value, name: str) -> np.ndarray:
@@ -304,13 +328,7 @@ def vertices(value, name: str = "vertices") -> np.ndarray:
     finite after rounding to float32.
     """
     array = as_float32(_vertex_array(value, name))
-
-    def locate(bad: np.ndarray) -> str:
-        rows = bad.any(axis=1)
-        row = int(np.argmax(rows))
-        return f"row {row} is {array[row].tolist()} (found {int(rows.sum())} such rows)"
-
-    return finite(array, name, locate)
+    return finite(array, name, row_locator(array))
 
 
 def triangles(value) -> tuple[tuple[int, ...], np.ndarray]:
