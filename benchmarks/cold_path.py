@@ -14,6 +14,7 @@ writes ``cold_path.json`` to --out (default benchmarks/results/).
 from __future__ import annotations
 
 import argparse
+import compileall
 import json
 import os
 import statistics
@@ -168,6 +169,12 @@ def process_cases(rounds: int) -> dict:
     caches are warm), and the command on the bunny file against trimesh
     loading and saving it."""
     results = {}
+    # The processes read clnormals' bytecode as they read trimesh's and numpy's:
+    # pip compiles a package's at install, and an editable checkout's is written
+    # on first import, except where PYTHONDONTWRITEBYTECODE is set (as on this
+    # project's machines), which would make every process compile clnormals'
+    # ~40 modules from source (~60-100 ms) while its peers' come compiled.
+    compileall.compile_dir(Path(clnormals.__file__).parent, quiet=1)
     label, vertices64, faces = standard_mesh("bunny")
     with tempfile.TemporaryDirectory() as folder:
         mesh_file = Path(folder) / "mesh.npz"

@@ -54,6 +54,32 @@ SAMPLE_ROWS = 1024
 """Rows of the evenly strided sample that decides whether to centre."""
 
 
+SERIAL_DOT = 8192
+"""Most elements of one ``np.dot`` in these checks.  numpy's OpenBLAS runs a
+longer float64 dot on its thread pool, whose workers then spin for tens of
+ms: here, on 2 cores, a 60 ms PoCL kernel started right after one ran 82-93
+ms.  Dots of this length stay on the calling thread."""
+
+
+def sum_of_squares(flat: np.ndarray) -> float:
+    """sum(flat ** 2) of a 1-D float array, in one pass and on this thread,
+    accumulated in ``flat``'s dtype (inf when that overflows, NaN with a
+    NaN in ``flat``); call it under np.errstate(over=..., invalid=...)."""
+    n = flat.size
+    if n <= SERIAL_DOT:
+        return float(np.dot(flat, flat)) if n else 0.0
+    whole = n - n % SERIAL_DOT
+    rows, tail = flat[:whole].reshape(-1, SERIAL_DOT), flat[whole:]
+    row_sums = _row_dots(rows)
+    return float(row_sums.sum(dtype=row_sums.dtype)) + float(np.dot(tail, tail))
+
+
+def _row_dots(rows: np.ndarray) -> np.ndarray:
+    """Each row's dot with itself (one BLAS dot per row, numpy >= 2)."""
+    vecdot = getattr(np, "vecdot", None)
+    return vecdot(rows, rows) if vecdot is not None else np.einsum("ij,ij->i", rows, rows)
+
+
 def choice(value, name: str, options: tuple) -> str | None:
     """Return ``value`` if it is one of ``options``; else TypeError for a
     value that is not a str (nor an allowed None), ValueError for another str."""
@@ -154,7 +180,7 @@ def finite(array: np.ndarray, name: str, locate) -> np.ndarray:
     boolean mask of bad values."""
     flat = array.reshape(-1)
     with np.errstate(over="ignore", invalid="ignore"):
-        squares = float(np.dot(flat, flat)) if flat.size else 0.0
+        squares = sum_of_squares(flat)
     # a finite sum of squares means every value is finite (one BLAS pass);
     # an overflowing one needs the min and max (NaN propagates through both)
     if np.isfinite(squares) or np.isfinite(_magnitude(array)):
@@ -229,11 +255,10 @@ def safe_frame(array: np.ndarray, name: str, locate, *, columns: int, extra: flo
             data = (data.reshape(-1, columns) - center).reshape(data.shape)
     flat = data.reshape(-1)
     with np.errstate(over="ignore", invalid="ignore"):
-        squares = float(np.dot(flat, flat)) if flat.size else 0.0
-    low, high = SAFE_MAGNITUDE
+        squares = sum_of_squares(flat)
     exponent = 0
-    # one BLAS pass decides the common case: sqrt(squares / n) <= max|x| <= sqrt(squares)
-    if not (flat.size * low**2 <= squares <= high**2 and (extra == 0.0 or low <= extra <= high)):
+    if not _in_safe_range(squares, flat.size, extra):
+        low, high = SAFE_MAGNITUDE
         magnitude = _magnitude(data)
         if not np.isfinite(magnitude):
             raise ValueError(f"{name} must be finite; {locate(~np.isfinite(array))}")
@@ -249,6 +274,14 @@ def safe_frame(array: np.ndarray, name: str, locate, *, columns: int, extra: flo
     return data, center, exponent
 
 
+def _in_safe_range(squares: float, n: int, extra: float) -> bool:
+    """Whether ``n`` values whose squares sum to ``squares`` (and ``extra``)
+    certainly lie within SAFE_MAGNITUDE: one pass decides the common case,
+    as sqrt(squares / n) <= max|x| <= sqrt(squares)."""
+    low, high = SAFE_MAGNITUDE
+    return n * low**2 <= squares <= high**2 and (extra == 0.0 or low <= extra <= high)
+
+
 def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: float = 0.0, out=None):
     """``array`` in its ``safe_frame``, rounded to float32.
 
@@ -262,12 +295,35 @@ def safe_float32(array: np.ndarray, name: str, locate, *, columns: int, extra: f
     (float32 C-contiguous array, exponent): ``array`` itself when it is
     float32 C-contiguous and needs no change (and ``out`` is None).
     """
+    if array.dtype != np.float32:
+        rounded = _rounded_if_in_range(array, columns, extra, out)
+        if rounded is not None:
+            return rounded, 0
     data, _, exponent = safe_frame(array, name, locate, columns=columns, extra=extra)
     if out is not None:
         np.copyto(out, data, casting="unsafe")
         return out, exponent
     # in range now: the conversion cannot overflow (and needs no errstate, ~4 us)
     return np.ascontiguousarray(data, dtype=np.float32), exponent
+
+
+def _rounded_if_in_range(array: np.ndarray, columns: int, extra: float, out) -> np.ndarray | None:
+    """The common case of safe_float32 for non-float32 ``array``: centred
+    in float64 as safe_frame centres it and rounded to float32 in one pass,
+    then checked in float32 (half the bytes of a float64 check).  The same
+    bits as safe_frame's route when no scaling is needed; None when it is,
+    or when a value is not finite (safe_frame then decides, from the
+    caller's own values)."""
+    data = np.ascontiguousarray(array, dtype=np.float64)
+    center = reference_point(data.reshape(-1, columns))
+    rounded = out if out is not None else np.empty(data.shape, np.float32)
+    with np.errstate(over="ignore", invalid="ignore", under="ignore"):
+        if center is None:
+            np.copyto(rounded, data, casting="unsafe")
+        else:  # float64 difference, rounded once on output
+            np.subtract(data.reshape(-1, columns), center, out=rounded.reshape(-1, columns), casting="unsafe")
+        squares = sum_of_squares(rounded.reshape(-1))
+    return rounded if _in_safe_range(squares, rounded.size, extra) else None
 
 
 def positions(value, name: str = "vertices", out=None) -> tuple[np.ndarray, int]:

@@ -248,6 +248,8 @@ __kernel void vertex_normals_listed(__global const float *positions, __global co
     cln_store_unit(sx, sy, sz, listed[i], normals);
 }
 
+#define CLN_SLOTS 6 /* the fused layout's slots per vertex (topology.SLOTS) */
+
 /* The term of v's CSR entry e (s = e - begin): u, and the weight of v's
  * corner (returned).  The corner k of the entry (from csr_corners) is v,
  * and the fused layout's pair (j, k') of slot s (or of its overflow row
@@ -259,7 +261,7 @@ CLN_INLINE float cln_row_term(CLN_POSITIONS positions, __global const int *csr_c
                               int n_vertices, float *ux, float *uy, float *uz)
 {
     int k = csr_corners[e] % 3, s = e - begin, j, l;
-    if (s < 6) {
+    if (s < CLN_SLOTS) {
         j = slots[2 * (s * n_vertices + v)];
         l = slots[2 * (s * n_vertices + v) + 1];
     } else {
@@ -285,7 +287,7 @@ CLN_INLINE void cln_row_sum(CLN_POSITIONS positions, __global const int *csr_off
 {
     *begin = csr_offsets[v];
     *end = csr_offsets[v + 1];
-    *spill = overflow_offsets[v] - 6 - *begin;
+    *spill = overflow_offsets[v] - CLN_SLOTS - *begin;
     float3 pv = CLN_POSITION(positions, v);
     for (int e = *begin; e < *end; ++e) {
         float ux, uy, uz;
@@ -350,12 +352,12 @@ CLN_INLINE bool cln_keeps_smooth(float ux, float uy, float uz, float mx, float m
 }
 
 /* Stage 1's outputs for vertex v with `degree` corners: its kind (CLN_LOOP
- * past 6 corners, CLN_ONE_NORMAL when `one`: every face keeps it on m and,
+ * past CLN_SLOTS corners, CLN_ONE_NORMAL when `one`: every face keeps it on m and,
  * fan rule, its links connect its corners; else CLN_PER_SLOT) and m. */
 CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uchar *kinds, __global float *vertex_normals,
                                        float mx, float my, float mz)
 {
-    kinds[v] = degree > 6 ? CLN_LOOP : one ? CLN_ONE_NORMAL : CLN_PER_SLOT;
+    kinds[v] = degree > CLN_SLOTS ? CLN_LOOP : one ? CLN_ONE_NORMAL : CLN_PER_SLOT;
     vertex_normals[3 * v] = mx;
     vertex_normals[3 * v + 1] = my;
     vertex_normals[3 * v + 2] = mz;
@@ -364,7 +366,7 @@ CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uch
 /* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
  * layout, for a Topology without internal reordering (caller ids are
  * internal ids): m = vertex_normals_clusters' normal (the same bits), and
- * the kind of each vertex: CLN_LOOP past 6 corners, CLN_ONE_NORMAL when
+ * the kind of each vertex: CLN_LOOP past CLN_SLOTS corners, CLN_ONE_NORMAL when
  * every face at v keeps it on m (and, fan rule, v's links connect its
  * corners), else CLN_PER_SLOT.  Launched as vertex_normals_clusters.
  * inputs   as vertex_normals_clusters; slot_links (V,) int, fan rule only
@@ -390,10 +392,10 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
         float mx = 0.0f, my = 0.0f, mz = 0.0f;
         cln_cluster_sum(begin, end, entries, ux, uy, uz, weights, &mx, &my, &mz);
         cln_normalize(&mx, &my, &mz);
-        bool one = true;
-        for (int e = begin; e < end; ++e) {
+        bool one = end - begin <= CLN_SLOTS; /* past it: the loop kernel, untested */
+        for (int e = begin; one && e < end; ++e) {
             uint t = entries[e] >> 2;
-            one = one && cln_keeps_smooth(ux[t], uy[t], uz[t], mx, my, mz, half_threshold_squared);
+            one = cln_keeps_smooth(ux[t], uy[t], uz[t], mx, my, mz, half_threshold_squared);
         }
         int v = table[table_start + l];
         cln_store_corner_stage(v, end - begin, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
@@ -402,6 +404,10 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
 
 /* corner_normals_rows -- the same outputs from the CSR alone (a Topology's
  * first corner call, before the layout is worth building: the same bits).
+ * Each term is computed once: the first CLN_SLOTS are kept in registers for
+ * the test, which only a vertex of at most CLN_SLOTS corners needs (the
+ * others take the loop kernel whatever it says).  Recomputing them for the
+ * test took ~40% of this kernel.
  * One work-item per vertex v (global size may exceed n_vertices).
  * inputs   positions (V * 3) float, packed; csr_offsets, csr_corners, slots,
  *          overflow_offsets, overflow as vertex_normals_rows; slot_links
@@ -419,19 +425,29 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
     int v = get_global_id(0);
     if (v >= n_vertices)
         return;
-    int begin, end, spill;
-    float mx = 0.0f, my = 0.0f, mz = 0.0f;
-    cln_row_sum(positions, csr_offsets, csr_corners, slots, overflow_offsets, overflow, v, n_vertices, &begin, &end,
-                &spill, &mx, &my, &mz);
-    cln_normalize(&mx, &my, &mz);
-    bool one = true;
+    int begin = csr_offsets[v], end = csr_offsets[v + 1];
+    int spill = overflow_offsets[v] - CLN_SLOTS - begin;
     float3 pv = CLN_POSITION(positions, v);
+    float mx = 0.0f, my = 0.0f, mz = 0.0f;
+    float kept_x[CLN_SLOTS], kept_y[CLN_SLOTS], kept_z[CLN_SLOTS];
     for (int e = begin; e < end; ++e) {
         float ux, uy, uz;
-        cln_row_term(positions, csr_corners, slots, overflow, v, pv, e, begin, spill, n_vertices, &ux, &uy, &uz);
-        one = one && cln_keeps_smooth(ux, uy, uz, mx, my, mz, half_threshold_squared);
+        float w = cln_row_term(positions, csr_corners, slots, overflow, v, pv, e, begin, spill, n_vertices, &ux, &uy,
+                               &uz);
+        cln_add_term(ux, uy, uz, w, &mx, &my, &mz);
+        int s = e - begin;
+        if (s < CLN_SLOTS) {
+            kept_x[s] = ux;
+            kept_y[s] = uy;
+            kept_z[s] = uz;
+        }
     }
-    cln_store_corner_stage(v, end - begin, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
+    cln_normalize(&mx, &my, &mz);
+    int degree = end - begin;
+    bool one = degree <= CLN_SLOTS;
+    for (int s = 0; one && s < degree; ++s)
+        one = cln_keeps_smooth(kept_x[s], kept_y[s], kept_z[s], mx, my, mz, half_threshold_squared);
+    cln_store_corner_stage(v, degree, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
 }
 
 /* corner_kinds_listed -- CLN_LOOP for the vertices no cluster takes (every

@@ -117,3 +117,49 @@ def test_vertex_count_limit():
         validate.faces([[0, 1, 2]], 2**31)
     with pytest.raises(ValueError, match="at most 715827882 faces"):
         validate.faces(np.broadcast_to(np.zeros(3, np.int32), (2**31 // 3 + 1, 3)), 3)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+@pytest.mark.parametrize("n", [0, 1, validate.SERIAL_DOT, validate.SERIAL_DOT + 1, 5 * validate.SERIAL_DOT + 7])
+def test_sum_of_squares_matches_a_plain_sum(dtype, n):
+    values = np.random.default_rng(n).normal(size=n).astype(dtype)
+    expected = float(np.sum(values.astype(np.float64) ** 2))
+    assert validate.sum_of_squares(values) == pytest.approx(expected, rel=1e-5 if dtype == np.float32 else 1e-12)
+
+
+def test_sum_of_squares_overflows_to_inf_and_keeps_nan():
+    big = np.full(3 * validate.SERIAL_DOT, 1e30, np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):
+        assert validate.sum_of_squares(big) == np.inf
+        big[-1] = np.nan
+        assert np.isnan(validate.sum_of_squares(big))
+
+
+def test_no_long_dot_in_the_checks(monkeypatch):
+    """numpy's OpenBLAS threads a long float64 dot, and its spinning workers
+    then slow the OpenCL device's threads: the checks keep every dot short."""
+    lengths = []
+    dot = np.dot
+
+    def counting_dot(a, b, *args, **kwargs):
+        lengths.append(np.size(a))
+        return dot(a, b, *args, **kwargs)
+
+    monkeypatch.setattr(np, "dot", counting_dot)
+    rng = np.random.default_rng(1)
+    for vertices in (rng.normal(size=(50_000, 3)), rng.normal(size=(50_000, 3)).astype(np.float32) * 1e30):
+        validate.positions(vertices)
+    assert lengths and max(lengths) <= validate.SERIAL_DOT
+
+
+@pytest.mark.parametrize("offset", [0.0, 1e3, 6.4e9])
+@pytest.mark.parametrize("scale", [1e-30, 1.0, 1e20])
+def test_float64_positions_take_the_safe_frame_bits(offset, scale):
+    """The one-pass route for float64 input gives what the safe frame gives:
+    centred in float64, scaled by a power of two only when needed, rounded."""
+    vertices = np.random.default_rng(2).normal(size=(30_000, 3)) * scale + offset
+    out = np.empty(vertices.shape, np.float32)
+    for result, exponent in (validate.positions(vertices), validate.positions(vertices, out=out)):
+        data, _, expected_exponent = validate.safe_frame(vertices, "vertices", None, columns=3)
+        assert exponent == expected_exponent
+        np.testing.assert_array_equal(result, data.astype(np.float32))
