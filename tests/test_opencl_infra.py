@@ -199,3 +199,47 @@ def test_program_cache_can_be_turned_off(queue, tmp_path, monkeypatch):
     clnormals.vertex_normals(vertices, faces, queue=queue)
     monkeypatch.setenv("CLNORMALS_CACHE_DIR", str(tmp_path))
     assert programs.cache_dir() == tmp_path / "programs"
+
+
+@pytest.mark.parametrize("reorder", [None, "rcm"])
+def test_a_dropped_topology_is_freed_with_its_device_state(queue, reorder):
+    """The device caches are keyed weakly on the Topology and must not hold
+    it: before, every Topology a call ever used stayed alive with its
+    buffers (one-shot calls' ones included, ~0.5 GB each at 2.22M vertices)."""
+    import gc
+    import weakref
+
+    vertices, faces = procedural_mesh(2000)
+    topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
+    alive = weakref.ref(topology)
+    for _ in range(2):  # the second call builds the cluster layout
+        clnormals.vertex_normals(vertices, topology, queue=queue)
+    clnormals.corner_normals(vertices, topology, crease_angle=30, rule="fan", queue=queue)
+    with clnormals.NormalsPipeline(topology, queue=queue) as pipe:
+        pipe.compute(vertices)
+    del topology, pipe
+    gc.collect()
+    assert alive() is None
+    before = sum(isinstance(o, clnormals.Topology) for o in gc.get_objects())
+    for _ in range(3):  # one-shot calls build a Topology each, inside
+        clnormals.corner_normals(vertices, faces, crease_angle=30, queue=queue)
+    gc.collect()
+    assert sum(isinstance(o, clnormals.Topology) for o in gc.get_objects()) == before
+
+
+def test_one_shot_scratch_is_reused_not_shared(queue):
+    """One-shot corner calls take their scratch from buffers.spares and give
+    it back when their Topology goes; a buffer is never handed to two
+    workspaces at once."""
+    vertices, faces = procedural_mesh(2000)
+    clnormals.corner_normals(vertices, faces, crease_angle=30, queue=queue)
+    kept = dict(buffers.spares._kept.get(queue.context, {}))
+    assert "corner_slot_normals" in kept
+    first = device_topology.shared_workspace(clnormals.Topology(faces, len(vertices)), queue.context)
+    second = device_topology.shared_workspace(clnormals.Topology(faces, len(vertices)), queue.context)
+    nbytes = kept["corner_slot_normals"].size
+    a, b = first.scratch("corner_slot_normals", nbytes), second.scratch("corner_slot_normals", nbytes)
+    assert a is kept["corner_slot_normals"] and b is not a
+    expected = clnormals.corner_normals(vertices, faces, crease_angle=30, backend="numpy")
+    got = clnormals.corner_normals(vertices, faces, crease_angle=30, queue=queue)
+    np.testing.assert_allclose(got, expected, atol=1e-5)

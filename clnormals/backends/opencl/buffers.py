@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 import os
 import threading
+import weakref
 
 import numpy as np
 import pyopencl as cl
@@ -124,6 +125,45 @@ def constant(context: cl.Context, array: np.ndarray) -> cl.Buffer:
     if all(shares_host_memory(device) for device in context.devices):
         return cl.Buffer(context, flags | cl.mem_flags.USE_HOST_PTR, hostbuf=array)
     return cl.Buffer(context, flags | cl.mem_flags.COPY_HOST_PTR, hostbuf=array)
+
+
+class Spares:
+    """Scratch buffers that finished calls hand back, one per (context,
+    name), for the next call that needs one as large.
+
+    A one-shot call builds a Topology, uses its scratch once and drops it:
+    without this every such call would fault in fresh pages (a fresh 160 MB
+    buffer's first kernel took 100-219 ms here, 14 ms once touched; corner
+    normals at 2.22M vertices use that much).  The price is that the
+    largest buffer of each name stays allocated between calls, as the one-
+    shot stream's accumulators do.  Only buffers no kernel will still use
+    may be given back."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._kept: weakref.WeakKeyDictionary[cl.Context, dict[str, cl.Buffer]] = weakref.WeakKeyDictionary()
+
+    def take(self, context: cl.Context, name: str, nbytes: int) -> cl.Buffer:
+        """A read-write buffer of at least ``nbytes`` (a kept one, or new)."""
+        with self._lock:
+            kept = self._kept.get(context, {})
+            buffer = kept.get(name)
+            if buffer is not None and buffer.size >= nbytes:
+                del kept[name]
+                return buffer
+        return cl.Buffer(context, cl.mem_flags.READ_WRITE, max(int(nbytes), 16))
+
+    def give(self, context: cl.Context, buffers: dict[str, cl.Buffer]) -> None:
+        """Keep ``buffers`` (by name) for later ``take`` calls: the larger
+        of two of one name."""
+        with self._lock:
+            kept = self._kept.setdefault(context, {})
+            for name, buffer in buffers.items():
+                if name not in kept or kept[name].size < buffer.size:
+                    kept[name] = buffer
+
+
+spares = Spares()
 
 
 def poison(queue: cl.CommandQueue, buffer: cl.Buffer, nbytes: int, pattern: np.ndarray = _NAN_BITS) -> None:

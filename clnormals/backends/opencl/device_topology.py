@@ -28,12 +28,23 @@ class TopologyConstants:
     """The read-only device buffers of one Topology on one context (use ``constants_of``)."""
 
     def __init__(self, topology: Topology, context: cl.Context):
-        self.topology = topology
+        # weakly: the cache holding these constants is keyed weakly on the
+        # Topology, and a strong reference here kept every Topology (and its
+        # device buffers) alive for good, one-shot calls' ones included
+        self._topology = weakref.ref(topology)
         self.context = context
         self._buffers: dict[str, cl.Buffer] = {}
         self._lock = threading.Lock()
         self._clusters: clusters.ClusterLayout | None = None
         self._automatic_calls = 0
+
+    @property
+    def topology(self) -> Topology:
+        """The Topology (alive while anyone computes on it: its callers hold it)."""
+        topology = self._topology()
+        if topology is None:
+            raise ReferenceError("the Topology of these device constants is gone")
+        return topology
 
     def clusters(self) -> clusters.ClusterLayout | None:
         """The cluster layout, if built."""
@@ -122,13 +133,16 @@ def constants_of(topology: Topology, context: cl.Context) -> TopologyConstants:
 
 
 def shared_workspace(topology: Topology, context: cl.Context) -> Workspace:
-    """The workspace that one-shot calls on ``topology`` and ``context`` share."""
+    """The workspace that one-shot calls on ``topology`` and ``context``
+    share.  Its scratch comes from, and goes back to, ``buffers.spares``
+    (every call on it completes before it returns, so when the Topology
+    goes no kernel is using them)."""
     constants = constants_of(topology, context)
     entry = _entry(topology)
     with _cache_lock:
         found = entry.workspaces.get(context)
         if found is None:
-            found = entry.workspaces[context] = Workspace(constants)
+            found = entry.workspaces[context] = Workspace(constants, spares=True)
         return found
 
 
@@ -150,19 +164,31 @@ class Workspace:
     Hold ``lock`` from enqueueing the kernels until they complete: scratch
     buffers are reused by the next call."""
 
-    def __init__(self, constants: TopologyConstants):
+    def __init__(self, constants: TopologyConstants, *, spares: bool = False):
+        """``spares``: take scratch from ``buffers.spares`` and give it back
+        when this workspace goes (only for a workspace whose calls complete
+        before they return: not a pipeline's, whose frames may be in flight)."""
         self.constants = constants
-        self.topology = constants.topology
         self.context = constants.context
         self.reordered = self.topology.is_reordered
         self.lock = threading.Lock()
         self._scratch: dict[str, cl.Buffer] = {}
+        self._spares = spares
+        if spares:
+            weakref.finalize(self, buffers.spares.give, self.context, self._scratch)
+
+    @property
+    def topology(self) -> Topology:
+        return self.constants.topology
 
     def scratch(self, name: str, nbytes: int) -> cl.Buffer:
         """A read-write buffer of at least ``nbytes``, kept for reuse."""
         buffer = self._scratch.get(name)
         if buffer is None or buffer.size < nbytes:
-            buffer = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(nbytes, 16))
+            if self._spares:
+                buffer = buffers.spares.take(self.context, name, nbytes)
+            else:
+                buffer = cl.Buffer(self.context, cl.mem_flags.READ_WRITE, max(nbytes, 16))
             self._scratch[name] = buffer
         return buffer
 

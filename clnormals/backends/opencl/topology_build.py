@@ -53,7 +53,7 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
         streams = stream_count(queue.device, n_vertices, 4)
         program = kernels(context, "topology_build.cl", CLN_STREAMS=streams, CLN_SLOTS=SLOTS)
         chunk = np.int32(-(-n_faces // streams))
-        counts = cl.Buffer(context, cl.mem_flags.READ_WRITE, max(4 * streams * n_vertices, 16))
+        counts = buffers.spares.take(context, "corner_counts", 4 * streams * n_vertices)
         zeroed = cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * streams * n_vertices)
         degrees = _output(queue, np.empty(n_vertices, np.int32))
         slots = _output(queue, np.empty((SLOTS * n_vertices, 2), np.int32))  # set by stream_bases and scatter_corners
@@ -103,6 +103,7 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
             local_size=(1,),
         )
         arrays = [output.fetch([scattered]) for output in (corners, corner_slots, slots, overflow)]
+        buffers.spares.give(context, {"corner_counts": counts})  # every kernel reading it has completed
         topology.set_vertex_layout(offsets, arrays[0], arrays[1], arrays[2], overflow_offsets, arrays[3])
 
 
