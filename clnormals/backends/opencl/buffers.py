@@ -140,7 +140,9 @@ class Spares:
     may be given back."""
 
     def __init__(self):
-        self._lock = threading.Lock()
+        # re-entrant: ``give`` runs from finalizers, which the garbage
+        # collector may start inside ``take`` on the same thread
+        self._lock = threading.RLock()
         self._kept: weakref.WeakKeyDictionary[cl.Context, dict[str, cl.Buffer]] = weakref.WeakKeyDictionary()
 
     def take(self, context: cl.Context, name: str, nbytes: int) -> cl.Buffer:
