@@ -168,3 +168,45 @@ __kernel void build_clusters(__global const int2 *ranges, __global const int *se
         }
     }
 }
+
+/* Bits 0-9 of x spread to bits 0, 3, 6, ..., 27 (two zeros after each). */
+CLN_INLINE uint cln_spread_bits(uint x)
+{
+    x &= 1023u;
+    x = (x | (x << 16)) & 0x030000FFu;
+    x = (x | (x << 8)) & 0x0300F00Fu;
+    x = (x | (x << 4)) & 0x030C30C3u;
+    return (x | (x << 2)) & 0x09249249u;
+}
+
+/* The cell of coordinate p along one axis: (p - low) * scale in [0, 1023]. */
+CLN_INLINE uint cln_morton_cell(float p, float low, float scale)
+{
+    float cell = (p - low) * scale;
+    cell = cell > 0.0f ? cell : 0.0f; /* also a NaN: the checks refuse those before */
+    return (uint)(cell < 1023.0f ? cell : 1023.0f);
+}
+
+/* morton_keys -- each vertex's Morton (Z-curve) code in a 1024^3 grid over
+ * the box from (low_x, low_y, low_z), 1023 / scale wide, with its index:
+ * key = code << 32 | i, so that sorting the keys gives the Morton order,
+ * ties by index.  Any box gives a valid order (points outside it are
+ * clamped to its faces); the bounding box gives a good one.
+ * One work-item per vertex (global size may exceed n).
+ * inputs   positions  (n * 3) float, packed
+ * outputs  keys       (n,) ulong
+ */
+__kernel void morton_keys(__global const float *positions, const float low_x, const float low_y, const float low_z,
+                          const float scale,
+                          // outputs
+                          __global ulong *keys, const int n)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    uint x = cln_morton_cell(positions[3 * i], low_x, scale);
+    uint y = cln_morton_cell(positions[3 * i + 1], low_y, scale);
+    uint z = cln_morton_cell(positions[3 * i + 2], low_z, scale);
+    uint code = cln_spread_bits(x) | (cln_spread_bits(y) << 1) | (cln_spread_bits(z) << 2);
+    keys[i] = ((ulong)code << 32) | (uint)i;
+}

@@ -19,7 +19,6 @@ listed.  The host then packs the slots of the clusters that fit.
 
 from __future__ import annotations
 
-import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,35 +61,37 @@ class ClusterLayout:
     sizes: dict[str, int]  # element counts, for tests and docs/performance.md
 
 
-def morton_sequence(positions: np.ndarray) -> np.ndarray:
+def morton_sequence(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndarray:
     """(V,) int32: the indices of ``positions`` ((V, 3) float32) in Morton
-    (Z-curve) order of a 1024^3 grid over their bounding box, ties by index."""
+    (Z-curve) order of a 1024^3 grid over their bounding box, ties by index.
+
+    The codes come from one kernel pass (cluster_build.cl, morton_keys), then
+    one sort of the (code, index) keys as uint64 (~4x faster here than an
+    argsort).  The numpy passes this replaces took ~170-250 ms at 2.22M
+    vertices; the kernel and the bounding box take ~30."""
     n = positions.shape[0]
     if n == 0:
         return np.zeros(0, np.int32)
-    axes = np.array(positions.T, np.float64, order="C")  # (3, V): row reductions are ~50x faster than column ones
-    low = axes.min(axis=1, keepdims=True)
-    extent = float((axes.max(axis=1, keepdims=True) - low).max())
-    axes -= low
-    axes *= 1023.0 / extent if extent > 0 else 0.0
-    np.minimum(axes, 1023.0, out=axes)  # in place: each fresh temporary costs its page faults here
-    cells = axes.astype(np.int32)  # float64 -> int32 is vectorized, -> uint32 is not (~10x)
-    spread = _spread_bits()
-    code = spread[cells[0]] | (spread[cells[1]] << 1) | (spread[cells[2]] << 2)
-    # one sort of (code, index) as uint64: ~4x faster than an argsort here
-    keys = (code.astype(np.uint64) << np.uint64(32)) | np.arange(n, dtype=np.uint64)
-    return np.sort(keys).astype(np.uint32).view(np.int32)
-
-
-@functools.cache
-def _spread_bits() -> np.ndarray:
-    """(1024,) uint32: each 10-bit integer with two zero bits inserted
-    after every bit (a table: three lookups beat 36 whole-array passes)."""
-    x = np.arange(1024, dtype=np.uint32)
-    x = (x | (x << 16)) & 0x030000FF
-    x = (x | (x << 8)) & 0x0300F00F
-    x = (x | (x << 4)) & 0x030C30C3
-    return (x | (x << 2)) & 0x09249249
+    axes = np.ascontiguousarray(positions.T)  # (3, V): row reductions are ~50x faster than column ones
+    low, high = axes.min(axis=1).astype(np.float64), axes.max(axis=1).astype(np.float64)
+    extent = float((high - low).max())
+    scale = 1023.0 / extent if extent > 0 else 0.0
+    program = kernels(queue.context, "cluster_build.cl", CLN_TABLE=TABLE, CLN_TRIANGLES=TRIANGLES, CLN_HASH=HASH)
+    keys = _output(queue, np.empty(n, np.uint64))
+    packed = np.ascontiguousarray(positions, np.float32)  # alive until the kernel is done (zero-copy)
+    source, uploaded = buffers.upload(queue, packed)
+    done = buffers.launch(
+        program["morton_keys"],
+        queue,
+        n,
+        source,
+        *np.float32(low),
+        np.float32(scale),
+        keys.buffer,
+        np.int32(n),
+        wait_for=uploaded,
+    )
+    return np.sort(keys.fetch([done])).astype(np.uint32).view(np.int32)
 
 
 def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, group: int) -> ClusterLayout:
@@ -100,7 +101,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     context = queue.context
     n_vertices = topology.n_vertices
     order = topology.order  # internal -> caller
-    sequence = morton_sequence(positions[order] if topology.is_reordered else positions)
+    sequence = morton_sequence(queue, positions[order] if topology.is_reordered else positions)
     position_in = np.empty(n_vertices, np.int32)
     position_in[sequence] = np.arange(n_vertices, dtype=np.int32)
     csr_offsets, csr_corners = topology.csr_offsets, topology.csr_corners
