@@ -104,12 +104,18 @@ def mesh_cases(vertices64: np.ndarray, faces: np.ndarray, queue) -> dict:
 
         return run
 
+    def topology_and_two_calls():
+        topology = clnormals.Topology(faces, len(vertices))
+        clnormals.vertex_normals(vertices, topology, queue=queue)
+        return clnormals.vertex_normals(vertices, topology, queue=queue)  # builds the cluster layout
+
     return {
         "one-shot vertex_normals(V, F), float64 V and int64 F as loaded": lambda: clnormals.vertex_normals(
             vertices64, faces, queue=queue
         ),
         "one-shot vertex_normals(V, F), float32 V": lambda: clnormals.vertex_normals(vertices, faces, queue=queue),
         "Topology(F, V) + first vertex_normals (rows kernel)": topology_and_first(),
+        "Topology(F, V) + two vertex_normals (the second builds the cluster layout)": topology_and_two_calls,
         "steady vertex_normals, Topology reused": lambda: clnormals.vertex_normals(vertices, kept, queue=queue),
         "one-shot corner_normals(V, F, 30), cone": lambda: clnormals.corner_normals(
             vertices, faces, crease_angle=CREASE, queue=queue
