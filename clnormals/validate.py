@@ -249,8 +249,7 @@ def safe_frame(array: np.ndarray, name: str, locate, *, columns: int, extra: flo
     if array.dtype == np.float32:
         data, center = np.ascontiguousarray(array), None
     else:
-        data = np.ascontiguousarray(array, dtype=np.float64)
-        center = reference_point(data.reshape(-1, columns))
+        data, center = _float64_and_center(array, columns)
         if center is not None:
             data = (data.reshape(-1, columns) - center).reshape(data.shape)
     flat = data.reshape(-1)
@@ -272,6 +271,14 @@ def safe_frame(array: np.ndarray, name: str, locate, *, columns: int, extra: flo
         else:
             data = np.ldexp(data, exponent)
     return data, center, exponent
+
+
+def _float64_and_center(array: np.ndarray, columns: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """``array`` as float64 C-contiguous, and the point its rows are to be
+    centred on (``reference_point``), or None: how safe_frame centres, for
+    it and for safe_float32's one-pass route."""
+    data = np.ascontiguousarray(array, dtype=np.float64)
+    return data, reference_point(data.reshape(-1, columns))
 
 
 def _in_safe_range(squares: float, n: int, extra: float) -> bool:
@@ -314,8 +321,7 @@ def _rounded_if_in_range(array: np.ndarray, columns: int, extra: float, out) -> 
     bits as safe_frame's route when no scaling is needed; None when it is,
     or when a value is not finite (safe_frame then decides, from the
     caller's own values)."""
-    data = np.ascontiguousarray(array, dtype=np.float64)
-    center = reference_point(data.reshape(-1, columns))
+    data, center = _float64_and_center(array, columns)
     rounded = out if out is not None else np.empty(data.shape, np.float32)
     with np.errstate(over="ignore", invalid="ignore", under="ignore"):
         if center is None:

@@ -61,6 +61,11 @@ class ClusterLayout:
     sizes: dict[str, int]  # element counts, for tests and docs/performance.md
 
 
+def _build_program(context: cl.Context) -> dict[str, cl.Kernel]:
+    """The kernels of cluster_build.cl, built with this module's limits."""
+    return kernels(context, "cluster_build.cl", CLN_TABLE=TABLE, CLN_TRIANGLES=TRIANGLES, CLN_HASH=HASH)
+
+
 def morton_sequence(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndarray:
     """(V,) int32: the indices of ``positions`` ((V, 3) float32) in Morton
     (Z-curve) order of a 1024^3 grid over their bounding box, ties by index.
@@ -76,7 +81,7 @@ def morton_sequence(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndarray
     low, high = axes.min(axis=1).astype(np.float64), axes.max(axis=1).astype(np.float64)
     extent = float((high - low).max())
     scale = 1023.0 / extent if extent > 0 else 0.0
-    program = kernels(queue.context, "cluster_build.cl", CLN_TABLE=TABLE, CLN_TRIANGLES=TRIANGLES, CLN_HASH=HASH)
+    program = _build_program(queue.context)
     keys = _output(queue, np.empty(n, np.uint64))
     packed = np.ascontiguousarray(positions, np.float32)  # alive until the kernel is done (zero-copy)
     source, uploaded = buffers.upload(queue, packed)
@@ -113,7 +118,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     entries = cl.Buffer(context, cl.mem_flags.READ_WRITE, max(2 * n_entries, 16))
     buffers.poison(queue, entries, 2 * n_entries)
     corner_triangle = cl.Buffer(context, cl.mem_flags.READ_WRITE, max(2 * csr_corners.size, 16))
-    program = kernels(context, "cluster_build.cl", CLN_TABLE=TABLE, CLN_TRIANGLES=TRIANGLES, CLN_HASH=HASH)
+    program = _build_program(context)
 
     starts = np.arange(0, n_vertices, group, dtype=np.int32)
     candidates = np.stack([starts, np.minimum(starts + group, n_vertices)], axis=1).astype(np.int32)
