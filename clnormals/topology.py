@@ -305,6 +305,13 @@ class Topology:
         """(3F,) uint8 position of each internal corner in its CSR row, clipped at 255."""
         return _frozen(np.minimum(self._corner_ranks, 255).astype(np.uint8))
 
+    @property
+    def corner_slots(self) -> np.ndarray:
+        """(3F,) uint8 position of each internal corner in its vertex's CSR
+        row (``csr_corners[csr_offsets[v] + s] == c`` for the slot s of
+        corner c at v), clipped at 255."""
+        return self._corner_slots
+
     @cached_property
     def _rows(self) -> tuple[np.ndarray, np.ndarray]:
         slots = self._corner_slots

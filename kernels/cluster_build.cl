@@ -4,26 +4,22 @@
  *
  * A cluster owns a contiguous range [start, end) of `sequence`, the
  * vertices in a locality order.  Its triangles are the faces with a corner
- * at an owned vertex, each listed once (at its first corner whose vertex
- * is owned); its table is its owned vertices, in sequence order, then the
- * other vertices its triangles touch (the halo), in order of first use.
- * Every vertex id here is the Topology's internal id.
+ * at an owned vertex, each listed once, where the walk below first meets
+ * it; its table is its owned vertices, in sequence order, then the other
+ * vertices its triangles touch (the halo), in order of first use.  Vertex
+ * ids here are the Topology's internal ids.
  *
- * One work-item per cluster walks its owned vertices' CSR rows in order,
- * so everything it writes is a function of the cluster's range alone.
- * The halo is deduplicated in a private open-addressing hash table.
+ * Three passes, so that the per-cluster walk reads memory in order:
+ * walk_entries lays out, for each vertex in sequence order, its CSR row
+ * with each corner's face as sequence positions and row slots (the random
+ * reads and writes, in one parallel pass over the faces); build_clusters
+ * then walks a cluster's rows in order, with arithmetic and a private hash
+ * table alone; pack_clusters compacts the slots of the clusters that fit.
  *
  * Defines: CLN_TABLE, the most table entries (<= 256: local ids are 8-bit);
  * CLN_TRIANGLES, the most triangles of a cluster (<= 16384: entries keep a
  * triangle id in 14 bits); CLN_HASH, the hash table's size, a power of two
  * >= 2 * CLN_TABLE.
- *
- * Inputs:
- *   ranges       (n_clusters,) int2, each cluster's [start, end) in sequence
- *   sequence     (V,) int, the internal vertices in the locality order
- *   position_in  (V,) int, the index of each vertex in sequence
- *   csr_offsets  (V + 1,) int, csr_corners (3F,) int: the Topology's CSR
- *   faces        (3F,) int, internal faces, packed
  */
 #ifndef CLN_TABLE
 #error "define CLN_TABLE (the most table entries, <= 256)"
@@ -35,91 +31,76 @@
 #error "define CLN_HASH (hash table size, a power of two >= 2 * CLN_TABLE)"
 #endif
 
-/* the local id of vertex u if the cluster [start, end) owns it, else -1 */
-CLN_INLINE int cln_owned_id(int u, int start, int end, __global const int *position_in)
+/* walk_entries -- the CSR rows in sequence order, each corner with its
+ * face: walk[entry_offsets[position_in[v]] + s] for the corner k of face f
+ * in slot s of its vertex v's row is (p0, p1, p2, k | s0 << 8 | s1 << 16 |
+ * s2 << 24), with p_j the sequence index of corner j's vertex and s_j
+ * corner j's slot in that vertex's row.  Rows of 255 corners or more are
+ * left unwritten (slots are clipped at 255): build_clusters lists those
+ * vertices, and reads no such row.
+ * One work-item per face (global size may exceed n_faces).
+ * inputs   faces          (3F,) int, internal faces, packed
+ *          position_in    (V,) int, the index of each vertex in the sequence
+ *          corner_slots   (3F,) uchar, each corner's slot in its CSR row, clipped at 255
+ *          entry_offsets  (V + 1,) int, the start of each sequence index's row
+ * outputs  walk           (3F,) int4
+ */
+__kernel void walk_entries(__global const int *faces, __global const int *position_in,
+                           __global const uchar *corner_slots, __global const int *entry_offsets,
+                           // outputs
+                           __global int4 *walk, const int n_faces)
 {
-    int p = position_in[u];
-    return p >= start && p < end ? p - start : -1;
+    int f = get_global_id(0);
+    if (f >= n_faces)
+        return;
+    int p0 = position_in[faces[3 * f]], p1 = position_in[faces[3 * f + 1]], p2 = position_in[faces[3 * f + 2]];
+    int s0 = corner_slots[3 * f], s1 = corner_slots[3 * f + 1], s2 = corner_slots[3 * f + 2];
+    int slots = s0 << 8 | s1 << 16 | s2 << 24;
+    if (s0 != 255)
+        walk[entry_offsets[p0] + s0] = (int4)(p0, p1, p2, slots);
+    if (s1 != 255)
+        walk[entry_offsets[p1] + s1] = (int4)(p0, p1, p2, slots | 1);
+    if (s2 != 255)
+        walk[entry_offsets[p2] + s2] = (int4)(p0, p1, p2, slots | 2);
 }
 
-/* The local id of halo vertex u: found in the hash table, or given the
- * next id (*n_table, incremented) and stored at table[id].  Returns -1 when the table is full. */
-CLN_INLINE int cln_halo_id(int u, int *keys, uchar *ids, int *n_table, __global int *table)
+/* The local id of halo vertex p (a sequence index): found in the hash
+ * table, or given the next id (*n_table, incremented), and the vertex
+ * stored at table[id].  Returns -1 when the table is full. */
+CLN_INLINE int cln_halo_id(int p, int *keys, uchar *ids, int *n_table, __global int *table,
+                           __global const int *sequence)
 {
-    uint slot = ((uint)u * 2654435761u) & (CLN_HASH - 1);
+    uint slot = ((uint)p * 2654435761u) & (CLN_HASH - 1);
     while (keys[slot] != -1) {
-        if (keys[slot] == u)
+        if (keys[slot] == p)
             return ids[slot];
         slot = (slot + 1) & (CLN_HASH - 1);
     }
     if (*n_table >= CLN_TABLE)
         return -1;
     int id = (*n_table)++;
-    keys[slot] = u;
+    keys[slot] = p;
     ids[slot] = (uchar)id;
-    table[id] = u;
+    table[id] = sequence[p];
     return id;
 }
 
-/* Walk the triangles of cluster [start, end) in order: count them and the
- * table entries, store the halo at table[n_owned...], each triangle's
- * packed local corner ids at triangles[t] and its id t at
- * corner_triangle[3f + j] of its listing corner j.  Returns false (counts then partial) when the table or the
- * triangle list would pass its limit. */
-CLN_INLINE bool cln_walk_cluster(int start, int end, __global const int *sequence, __global const int *position_in,
-                                 __global const int *csr_offsets, __global const int *csr_corners,
-                                 __global const int *faces, __global int *table, __global uint *triangles,
-                                 __global ushort *corner_triangle, int *n_table_out, int *n_triangles_out)
-{
-    int keys[CLN_HASH];
-    uchar ids[CLN_HASH];
-    for (int i = 0; i < CLN_HASH; ++i)
-        keys[i] = -1;
-    int n_table = end - start, n_triangles = 0;
-    bool fits = n_table <= CLN_TABLE;
-    for (int i = start; i < end && fits; ++i) {
-        int v = sequence[i];
-        int row_end = csr_offsets[v + 1];
-        for (int e = csr_offsets[v]; e < row_end && fits; ++e) {
-            int corner = csr_corners[e];
-            int f = corner / 3, k = corner - 3 * f;
-            bool listing = true; /* no earlier corner of f at an owned vertex */
-            for (int j = 0; j < k; ++j)
-                listing = listing && cln_owned_id(faces[3 * f + j], start, end, position_in) < 0;
-            if (!listing)
-                continue;
-            if (n_triangles == CLN_TRIANGLES) {
-                fits = false;
-                break;
-            }
-            uint packed = 0;
-            for (int j = 0; j < 3; ++j) {
-                int u = faces[3 * f + j];
-                int id = cln_owned_id(u, start, end, position_in);
-                if (id < 0)
-                    id = cln_halo_id(u, keys, ids, &n_table, table);
-                if (id < 0) {
-                    fits = false;
-                    break;
-                }
-                packed |= (uint)id << (8 * j);
-            }
-            triangles[n_triangles] = packed;
-            corner_triangle[corner] = (ushort)n_triangles;
-            ++n_triangles;
-        }
-    }
-    *n_table_out = n_table;
-    *n_triangles_out = n_triangles;
-    return fits;
-}
-
 /* build_clusters -- the layout of candidate clusters, each written into
- * its own fixed-size slot (the host compacts the slots of the clusters that
+ * its own fixed-size slot (the host packs the slots of the clusters that
  * fit, and cuts the others in two for another round).
+ *
+ * The walk visits the owned vertices in sequence order, each one's corners
+ * in CSR order.  A face is listed at its first corner in that walk: the
+ * corner at its owned vertex of smallest sequence index (of two corners at
+ * that vertex, the first).  Every later corner of the face finds the
+ * triangle in the listing corner's entry, written before (its place is the
+ * row's start and the corner's slot).  A vertex of 255 corners or more
+ * fails its cluster, so that it is listed.  So everything a work-item
+ * writes is a function of its cluster's range alone.
  * One work-item per candidate (global size may exceed n_clusters).
- * inputs   entry_offsets  (V + 1,) int, the start of the entries of the
- *                         vertex at each sequence index (its degree apart)
+ * inputs   ranges         (n_clusters,) int2, each cluster's [start, end) in sequence
+ *          sequence       (V,) int, entry_offsets (V + 1,) int, walk (3F,) int4:
+ *                         as walk_entries has them
  * outputs  sizes          (n_clusters,) int2: (table entries, triangles),
  *                         or (-1, -1) for a cluster past CLN_TABLE or
  *                         CLN_TRIANGLES (its slots then partly written)
@@ -127,46 +108,96 @@ CLN_INLINE bool cln_walk_cluster(int start, int end, __global const int *sequenc
  *                         vertex ids, owned then halo
  *          triangles      (n_clusters * CLN_TRIANGLES) uint, slot c: local
  *                         ids of corners 0, 1, 2 in bits 0-7, 8-15, 16-23
- *          entries        (ushort) for each owned vertex, its CSR row in
- *                         order: t << 2 | k, the local triangle t and the
- *                         corner k of that triangle at the vertex (only for
- *                         a cluster that fits)
- * scratch  corner_triangle  (3F,) ushort, the local triangle of listing corners
+ *          entries        (3F,) ushort, by walk index: t << 2 | k, the
+ *                         local triangle t and the corner k of that triangle
+ *                         at the vertex (final only for a cluster that fits)
  */
 __kernel void build_clusters(__global const int2 *ranges, __global const int *sequence,
-                             __global const int *position_in, __global const int *csr_offsets,
-                             __global const int *csr_corners, __global const int *faces,
-                             __global const int *entry_offsets,
+                             __global const int *entry_offsets, __global const int4 *walk,
                              // outputs
                              __global int2 *sizes, __global int *table, __global uint *triangles,
-                             __global ushort *entries, __global ushort *corner_triangle, const int n_clusters)
+                             __global ushort *entries, const int n_clusters)
 {
     int c = get_global_id(0);
     if (c >= n_clusters)
         return;
     int start = ranges[c].x, end = ranges[c].y;
     __global int *own_table = table + (size_t)c * CLN_TABLE;
-    int n_table, n_triangles;
-    bool fits = cln_walk_cluster(start, end, sequence, position_in, csr_offsets, csr_corners, faces, own_table,
-                                 triangles + (size_t)c * CLN_TRIANGLES, corner_triangle, &n_table, &n_triangles);
-    sizes[c] = fits ? (int2)(n_table, n_triangles) : (int2)(-1, -1);
-    if (!fits)
-        return;
-    for (int i = start; i < end; ++i)
-        own_table[i - start] = sequence[i];
-    for (int i = start; i < end; ++i) {
-        int v = sequence[i];
-        int row = csr_offsets[v], row_end = csr_offsets[v + 1];
-        __global ushort *own_entries = entries + entry_offsets[i] - row;
-        for (int e = row; e < row_end; ++e) {
-            int corner = csr_corners[e];
-            int f = corner / 3, k = corner - 3 * f;
-            int j = 0; /* the listing corner: the first at an owned vertex (k at the latest) */
-            while (cln_owned_id(faces[3 * f + j], start, end, position_in) < 0)
-                ++j;
-            own_entries[e] = (ushort)((corner_triangle[3 * f + j] << 2) | k);
+    __global uint *own_triangles = triangles + (size_t)c * CLN_TRIANGLES;
+    int keys[CLN_HASH];
+    uchar ids[CLN_HASH];
+    for (int s = 0; s < CLN_HASH; ++s)
+        keys[s] = -1;
+    int n_table = end - start, n_triangles = 0;
+    bool fits = n_table <= CLN_TABLE;
+    for (int i = start; i < end && fits; ++i) {
+        int row_end = entry_offsets[i + 1];
+        fits = row_end - entry_offsets[i] < 255; /* a longer row is not in the walk */
+        for (int e = entry_offsets[i]; e < row_end && fits; ++e) {
+            int4 w = walk[e];
+            int p[3] = {w.x, w.y, w.z};
+            int k = w.w & 3;
+            int first = k; /* the listing corner: least (p[j], j) among owned corners */
+            for (int j = 0; j < 3; ++j)
+                if (p[j] >= start && p[j] < end && (p[j] < p[first] || (p[j] == p[first] && j < first)))
+                    first = j;
+            if (first != k) { /* listed earlier in the walk: that corner's entry has the triangle */
+                int listing = entry_offsets[p[first]] + ((w.w >> (8 + 8 * first)) & 255);
+                entries[e] = (ushort)((entries[listing] & ~3) | k);
+                continue;
+            }
+            if (n_triangles == CLN_TRIANGLES) {
+                fits = false;
+                break;
+            }
+            uint packed = 0;
+            for (int j = 0; j < 3 && fits; ++j) {
+                int id = p[j] >= start && p[j] < end
+                             ? p[j] - start
+                             : cln_halo_id(p[j], keys, ids, &n_table, own_table, sequence);
+                fits = id >= 0;
+                packed |= (uint)id << (8 * j);
+            }
+            own_triangles[n_triangles] = packed;
+            entries[e] = (ushort)((n_triangles << 2) | k);
+            ++n_triangles;
         }
     }
+    sizes[c] = fits ? (int2)(n_table, n_triangles) : (int2)(-1, -1);
+    if (fits)
+        for (int i = start; i < end; ++i)
+            own_table[i - start] = sequence[i];
+}
+
+/* pack_clusters -- the slots of the clusters that fit, one after the
+ * other, their vertices in caller ids.
+ * One work-item per move (global size may exceed n_moves).
+ * inputs   moves      (n_moves * 5) int: slot, entries in its table, its
+ *                     triangles, where the table goes, where the triangles go
+ *                     (plain ints: a host array need not be vector-aligned)
+ *          table, triangles: build_clusters' slots
+ *          order      (V,) int, the caller id of each internal vertex (read
+ *                     only when reordered != 0)
+ * outputs  packed_table, packed_triangles
+ */
+__kernel void pack_clusters(__global const int *moves, __global const int *table, __global const uint *triangles,
+                            __global const int *order, const int reordered,
+                            // outputs
+                            __global int *packed_table, __global uint *packed_triangles, const int n_moves)
+{
+    int m = get_global_id(0);
+    if (m >= n_moves)
+        return;
+    __global const int *move = moves + 5 * m;
+    int slot = move[0], n_table = move[1], n_triangles = move[2], to_table = move[3], to_triangles = move[4];
+    __global const int *from_table = table + (size_t)slot * CLN_TABLE;
+    __global const uint *from_triangles = triangles + (size_t)slot * CLN_TRIANGLES;
+    for (int s = 0; s < n_table; ++s) {
+        int v = from_table[s];
+        packed_table[to_table + s] = reordered ? order[v] : v;
+    }
+    for (int s = 0; s < n_triangles; ++s)
+        packed_triangles[to_triangles + s] = from_triangles[s];
 }
 
 /* Bits 0-9 of x spread to bits 0, 3, 6, ..., 27 (two zeros after each). */

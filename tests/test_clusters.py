@@ -125,6 +125,24 @@ def test_a_vertex_past_the_limits_is_listed(weighting, reorder, queue):
 
 
 @pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_a_vertex_of_many_corners_in_a_small_ring_is_listed(weighting, queue):
+    """A vertex with 255 corners or more is listed even when its 1-ring would
+    fit a cluster (here one face repeated 300 times): the build places rows
+    by each corner's slot, which is clipped at 255."""
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    vertices = sphere.vertices.astype(np.float32)
+    faces = np.vstack([sphere.faces, np.repeat(sphere.faces[:1], 300, axis=0)]).astype(np.int32)
+    layout = _check_layout(queue, vertices, faces)
+    listed = _read(queue, layout.buffers["listed"], np.int32, layout.n_listed)
+    assert set(faces[0]) <= set(listed.tolist())
+    topology = clnormals.Topology(faces, len(vertices))
+    first = clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)  # rows kernel
+    normals = clnormals.vertex_normals(vertices, topology, weighting=weighting, method="clusters", queue=queue)
+    assert np.array_equal(first, normals)
+    assert_matches_reference(normals, vertices, faces, weighting)
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
 def test_results_do_not_depend_on_the_cut(weighting, queue):
     """Each vertex sums its faces' terms in its own CSR order, so the cut
     (group size, and the positions the locality order came from) leaves

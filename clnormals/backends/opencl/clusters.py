@@ -109,50 +109,39 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     sequence = morton_sequence(queue, positions[order] if topology.is_reordered else positions)
     position_in = np.empty(n_vertices, np.int32)
     position_in[sequence] = np.arange(n_vertices, dtype=np.int32)
-    csr_offsets, csr_corners = topology.csr_offsets, topology.csr_corners
-    faces = topology.internal_faces
-    entry_offsets = exclusive_scan(np.diff(csr_offsets)[sequence])
-    constant = lambda array: buffers.constant(context, array)  # noqa: E731
-    shared = [constant(a) for a in (sequence, position_in, csr_offsets, csr_corners, faces, entry_offsets)]
+    entry_offsets = exclusive_scan(np.diff(topology.csr_offsets)[sequence])
     n_entries = int(entry_offsets[-1])
-    entries = cl.Buffer(context, cl.mem_flags.READ_WRITE, max(2 * n_entries, 16))
-    buffers.poison(queue, entries, 2 * n_entries)
-    corner_triangle = cl.Buffer(context, cl.mem_flags.READ_WRITE, max(2 * csr_corners.size, 16))
+    constant = lambda array: buffers.constant(context, array)  # noqa: E731
+    sequence_buffer, entry_offsets_buffer = constant(sequence), constant(entry_offsets)
     program = _build_program(context)
+    walk = _walk(queue, program, topology, constant(position_in), entry_offsets_buffer)
+    entries = buffers.new_buffer(context, 2 * n_entries)
+    buffers.poison(queue, entries, 2 * n_entries)
 
     starts = np.arange(0, n_vertices, group, dtype=np.int32)
     candidates = np.stack([starts, np.minimum(starts + group, n_vertices)], axis=1).astype(np.int32)
-    fitting = [
-        (
-            candidates[:0],
-            np.zeros((0, 2), np.int32),
-            np.zeros((0, TABLE), np.int32),
-            np.zeros((0, TRIANGLES), np.uint32),
-        )
-    ]
-    listed = [np.zeros(0, np.int32)]
+    rounds, listed = [], [np.zeros(0, np.int32)]  # rounds: (ranges, sizes, table slots, triangle slots)
     while len(candidates):
         n = len(candidates)
         sizes = _output(queue, np.empty((n, 2), np.int32))
-        table = _output(queue, np.empty((n, TABLE), np.int32))
-        triangles = _output(queue, np.empty((n, TRIANGLES), np.uint32))
+        table = buffers.new_buffer(context, 4 * n * TABLE)
+        triangles = buffers.new_buffer(context, 4 * n * TRIANGLES)
         built = buffers.launch(
             program["build_clusters"],
             queue,
             n,
             constant(candidates),
-            *shared,
+            sequence_buffer,
+            entry_offsets_buffer,
+            walk,
             sizes.buffer,
-            table.buffer,
-            triangles.buffer,
+            table,
+            triangles,
             entries,
-            corner_triangle,
             np.int32(n),
         )
         fits = sizes.fetch([built])[:, 0] >= 0
-        table.fetch([built])
-        triangles.fetch([built])
-        fitting.append((candidates[fits], sizes.array[fits], table.array[fits], triangles.array[fits]))
+        rounds.append((candidates, sizes.array, table, triangles))
         failed = candidates[~fits]
         single = failed[:, 1] - failed[:, 0] == 1
         listed.append(failed[single, 0])
@@ -162,39 +151,113 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
             [np.stack([failed[:, 0], middle], axis=1), np.stack([middle, failed[:, 1]], axis=1)]
         ).astype(np.int32)
 
-    ranges = np.concatenate([f[0] for f in fitting])
-    by_start = np.argsort(ranges[:, 0], kind="stable")
-    ranges = np.ascontiguousarray(ranges[by_start])
-    sizes = np.concatenate([f[1] for f in fitting])[by_start]
-    table = _pack([f[2] for f in fitting], by_start, sizes[:, 0])
-    triangles = _pack([f[3] for f in fitting], by_start, sizes[:, 1])
-    if topology.is_reordered:
-        table = order[table]
+    packed = _pack(queue, program, topology, rounds)
     layout_buffers = {
-        "ranges": constant(ranges),
-        "table_offsets": constant(exclusive_scan(sizes[:, 0])),
-        "table": constant(table),
-        "triangle_offsets": constant(exclusive_scan(sizes[:, 1])),
-        "triangles": constant(triangles),
-        "entry_offsets": shared[5],
+        "ranges": constant(packed.ranges),
+        "table_offsets": constant(packed.table_offsets),
+        "table": packed.table,
+        "triangle_offsets": constant(packed.triangle_offsets),
+        "triangles": packed.triangles,
+        "entry_offsets": entry_offsets_buffer,
         "entries": entries,
     }
     listed_vertices = sequence[np.concatenate(listed)]
     layout_buffers.update(_listed_buffers(context, topology, listed_vertices))
     return ClusterLayout(
         group=group,
-        n_clusters=len(ranges),
+        n_clusters=len(packed.ranges),
         n_listed=len(listed_vertices),
         buffers=layout_buffers,
-        sizes={"table": table.size, "triangles": triangles.size, "entries": n_entries},
+        sizes={
+            "table": int(packed.table_offsets[-1]),
+            "triangles": int(packed.triangle_offsets[-1]),
+            "entries": n_entries,
+        },
     )
 
 
-def _pack(slots: list[np.ndarray], by_start: np.ndarray, used: np.ndarray) -> np.ndarray:
-    """The first ``used[i]`` elements of each row of the rows of ``slots``
-    (in ``by_start`` order), one after the other."""
-    rows = np.concatenate(slots)[by_start]
-    return np.ascontiguousarray(rows[np.arange(rows.shape[1]) < used[:, None]])
+def _walk(
+    queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topology, position_in, entry_offsets
+) -> cl.Buffer:
+    """(3F,) int4 on the device: the CSR rows in sequence order, each corner
+    with its face's corners' sequence indices and row slots (walk_entries)."""
+    context = queue.context
+    n_faces = topology.n_faces
+    walk = buffers.new_buffer(context, 48 * n_faces)
+    buffers.poison(queue, walk, 48 * n_faces)
+    constant = lambda array: buffers.constant(context, array)  # noqa: E731
+    buffers.launch(
+        program["walk_entries"],
+        queue,
+        n_faces,
+        constant(topology.internal_faces),
+        position_in,
+        constant(topology.corner_slots),
+        entry_offsets,
+        walk,
+        np.int32(n_faces),
+    )
+    return walk
+
+
+@dataclass
+class _Packed:
+    ranges: np.ndarray  # (C, 2) int32, by start
+    table_offsets: np.ndarray  # (C + 1,) int32
+    triangle_offsets: np.ndarray  # (C + 1,) int32
+    table: cl.Buffer
+    triangles: cl.Buffer
+
+
+def _pack(queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topology, rounds: list) -> _Packed:
+    """The clusters that fit, in order of their ranges, their slots packed
+    on the device (pack_clusters) in caller ids.  ``rounds``: for each
+    round of build_clusters, (candidate ranges, sizes, table, triangles)."""
+    fitting = [np.flatnonzero(sizes[:, 0] >= 0) for _, sizes, _, _ in rounds]
+    ranges = np.concatenate([r[0][slots] for r, slots in zip(rounds, fitting, strict=True)])
+    sizes = np.concatenate([r[1][slots] for r, slots in zip(rounds, fitting, strict=True)])
+    by_start = np.argsort(ranges[:, 0], kind="stable")
+    table_offsets = exclusive_scan(sizes[by_start, 0])
+    triangle_offsets = exclusive_scan(sizes[by_start, 1])
+    destination = np.empty(len(by_start), np.int64)  # each fitting cluster's place, in round order
+    destination[by_start] = np.arange(len(by_start))
+    context = queue.context
+    n_table, n_triangles = int(table_offsets[-1]), int(triangle_offsets[-1])
+    table = buffers.new_buffer(context, 4 * n_table)
+    triangles = buffers.new_buffer(context, 4 * n_triangles)
+    buffers.poison(queue, table, 4 * n_table)
+    buffers.poison(queue, triangles, 4 * n_triangles)
+    order = buffers.constant(context, topology.order)
+    moved, events, kept = 0, [], []  # kept: the moves' host arrays, until the kernels are done
+    for (_, round_sizes, round_table, round_triangles), slots in zip(rounds, fitting, strict=True):
+        to = destination[moved : moved + len(slots)]
+        moved += len(slots)
+        if not len(slots):
+            continue
+        moves = np.empty((len(slots), 5), np.int32)
+        moves[:, 0] = slots
+        moves[:, 1:3] = round_sizes[slots]
+        moves[:, 3] = table_offsets[to]
+        moves[:, 4] = triangle_offsets[to]
+        kept.append(moves)
+        events.append(
+            buffers.launch(
+                program["pack_clusters"],
+                queue,
+                len(slots),
+                buffers.constant(context, moves),
+                round_table,
+                round_triangles,
+                order,
+                np.int32(topology.is_reordered),
+                table,
+                triangles,
+                np.int32(len(slots)),
+            )
+        )
+    if events:
+        cl.wait_for_events(events)
+    return _Packed(np.ascontiguousarray(ranges[by_start]), table_offsets, triangle_offsets, table, triangles)
 
 
 def _listed_buffers(context: cl.Context, topology: Topology, listed: np.ndarray) -> dict[str, cl.Buffer]:
