@@ -95,12 +95,10 @@ def mesh_cases(vertices64: np.ndarray, faces: np.ndarray, queue) -> dict:
     kept = clnormals.Topology(faces, len(vertices))
     clnormals.vertex_normals(vertices, kept, queue=queue)
 
-    def topology_and_first(**corner):
+    def topology_and_first(**options):
         def run():
             topology = clnormals.Topology(faces, len(vertices))
-            if corner:
-                return clnormals.corner_normals(vertices, topology, crease_angle=CREASE, queue=queue, **corner)
-            return clnormals.vertex_normals(vertices, topology, queue=queue)
+            return clnormals.vertex_normals(vertices, topology, queue=queue, **options)
 
         return run
 
@@ -115,6 +113,9 @@ def mesh_cases(vertices64: np.ndarray, faces: np.ndarray, queue) -> dict:
         ),
         "one-shot vertex_normals(V, F), float32 V": lambda: clnormals.vertex_normals(vertices, faces, queue=queue),
         "Topology(F, V) + first vertex_normals (rows kernel)": topology_and_first(),
+        "Topology(F, V) + cluster layout + first vertex_normals (method='clusters')": topology_and_first(
+            method="clusters"
+        ),
         "Topology(F, V) + two vertex_normals (the second builds the cluster layout)": topology_and_two_calls,
         "steady vertex_normals, Topology reused": lambda: clnormals.vertex_normals(vertices, kept, queue=queue),
         "one-shot corner_normals(V, F, 30), cone": lambda: clnormals.corner_normals(

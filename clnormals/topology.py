@@ -163,34 +163,48 @@ class Topology:
 
     @property
     def has_vertex_layout(self) -> bool:
-        """Whether the CSR and the fused layout exist yet (they are lazy)."""
-        return "_csr" in self.__dict__ and "_pairs" in self.__dict__
+        """Whether the CSR exists yet (it is lazy; the corner slots follow
+        from it)."""
+        return "_csr" in self.__dict__
 
-    def set_vertex_layout(self, csr_offsets, csr_corners, corner_slots, slots, overflow_offsets, overflow) -> None:
-        """Take the CSR, the corners' row slots and the fused layout from a faster
-        builder (the OpenCL backend's counting sort on the device) instead of
-        computing them here.  They must be exactly the arrays this class
-        computes (int32, but ``corner_slots``: (3F,) uint8, each internal
-        corner's position in its CSR row clipped at 255; other shapes as the
-        properties document): tests compare them element for element."""
+    @property
+    def has_fused_layout(self) -> bool:
+        """Whether the fused layout (slots and overflow) exists yet (it is lazy)."""
+        return "_pairs" in self.__dict__
+
+    def set_vertex_layout(self, csr_offsets, csr_corners, corner_slots) -> None:
+        """Take the CSR and the corners' row slots from a faster builder (the
+        OpenCL backend's counting sort on the device) instead of computing
+        them here.  They must be exactly the arrays this class computes
+        (int32 (V + 1,) and (3F,); ``corner_slots``: (3F,) uint8, each
+        internal corner's position in its CSR row clipped at 255): tests
+        compare them element for element."""
         n_vertices, n_corners = self.n_vertices, 3 * self.n_faces
-        expected = {
-            "csr_offsets": (csr_offsets, (n_vertices + 1,)),
-            "csr_corners": (csr_corners, (n_corners,)),
-            "slots": (slots, (SLOTS * n_vertices, 2)),
-            "overflow_offsets": (overflow_offsets, (n_vertices + 1,)),
-        }
-        for name, (array, shape) in expected.items():
+        for name, array, shape in (
+            ("csr_offsets", csr_offsets, (n_vertices + 1,)),
+            ("csr_corners", csr_corners, (n_corners,)),
+        ):
             if array.dtype != np.int32 or array.shape != shape:
                 raise ValueError(f"{name}: expected int32 {shape}; found {array.dtype} {array.shape}")
         if corner_slots.dtype != np.uint8 or corner_slots.shape != (n_corners,):
             raise ValueError(
                 f"corner_slots: expected uint8 ({n_corners},); found {corner_slots.dtype} {corner_slots.shape}"
             )
-        if overflow.dtype != np.int32 or overflow.shape != (int(overflow_offsets[-1]), 2):
-            raise ValueError(f"overflow: expected int32 ({int(overflow_offsets[-1])}, 2); found {overflow.shape}")
         self.__dict__["_csr"] = (_frozen(csr_offsets), _frozen(csr_corners))
         self.__dict__["_corner_slots"] = _frozen(corner_slots)
+
+    def set_fused_layout(self, slots, overflow_offsets, overflow) -> None:
+        """Take the fused layout from a faster builder (see set_vertex_layout):
+        int32, shapes as the properties document."""
+        n_vertices = self.n_vertices
+        for name, array, shape in (
+            ("slots", slots, (SLOTS * n_vertices, 2)),
+            ("overflow_offsets", overflow_offsets, (n_vertices + 1,)),
+        ):
+            if array.dtype != np.int32 or array.shape != shape:
+                raise ValueError(f"{name}: expected int32 {shape}; found {array.dtype} {array.shape}")
+        if overflow.dtype != np.int32 or overflow.shape != (int(overflow_offsets[-1]), 2):
+            raise ValueError(f"overflow: expected int32 ({int(overflow_offsets[-1])}, 2); found {overflow.shape}")
         self.__dict__["_pairs"] = (_frozen(slots), _frozen(overflow_offsets), _frozen(overflow))
 
     @property
@@ -281,8 +295,9 @@ class Topology:
 
     @cached_property
     def overflow_vertices(self) -> np.ndarray:
-        """(n,) int32 internal vertices with a non-empty overflow row."""
-        return _frozen(np.flatnonzero(np.diff(self.overflow_offsets)).astype(np.int32))
+        """(n,) int32 internal vertices with a non-empty overflow row (more
+        than SLOTS corners; from the CSR alone)."""
+        return _frozen(np.flatnonzero(np.diff(self.csr_offsets) > SLOTS).astype(np.int32))
 
     @property
     def overflow(self) -> np.ndarray:

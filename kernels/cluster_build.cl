@@ -31,37 +31,71 @@
 #error "define CLN_HASH (hash table size, a power of two >= 2 * CLN_TABLE)"
 #endif
 
+/* sequence_arrays -- the vertex order of sorted Morton keys and each
+ * sequence index's row length.
+ * One work-item per sequence index (global size may exceed n).
+ * inputs   keys         (V,) ulong, sorted: code << 32 | internal vertex id
+ *          csr_offsets  (V + 1,) int, the CSR's row starts
+ * outputs  sequence     (V,) int, the vertex at each sequence index
+ *          degrees      (V,) int, the CSR row length of sequence[i]
+ */
+__kernel void sequence_arrays(__global const ulong *keys, __global const int *csr_offsets,
+                              // outputs
+                              __global int *sequence, __global int *degrees, const int n)
+{
+    int i = get_global_id(0);
+    if (i >= n)
+        return;
+    int v = (int)(uint)keys[i];
+    sequence[i] = v;
+    degrees[i] = csr_offsets[v + 1] - csr_offsets[v];
+}
+
+/* vertex_rows -- for each vertex, its sequence index and where its row
+ * starts in sequence order (one read for walk_entries instead of two).
+ * One work-item per sequence index (global size may exceed n).
+ * inputs   sequence       (V,) int, entry_offsets (V + 1,) int
+ * outputs  rows           (V,) int2, rows[sequence[i]] = (i, entry_offsets[i])
+ */
+__kernel void vertex_rows(__global const int *sequence, __global const int *entry_offsets,
+                          // outputs
+                          __global int2 *rows, const int n)
+{
+    int i = get_global_id(0);
+    if (i < n)
+        rows[sequence[i]] = (int2)(i, entry_offsets[i]);
+}
+
 /* walk_entries -- the CSR rows in sequence order, each corner with its
- * face: walk[entry_offsets[position_in[v]] + s] for the corner k of face f
- * in slot s of its vertex v's row is (p0, p1, p2, k | s0 << 8 | s1 << 16 |
- * s2 << 24), with p_j the sequence index of corner j's vertex and s_j
- * corner j's slot in that vertex's row.  Rows of 255 corners or more are
- * left unwritten (slots are clipped at 255): build_clusters lists those
- * vertices, and reads no such row.
+ * face: walk[entry_offsets[i] + s] for the corner k of face f in slot s of
+ * the row of the vertex at sequence index i is (p0, p1, p2, k | s0 << 8 |
+ * s1 << 16 | s2 << 24), with p_j the sequence index of corner j's vertex
+ * and s_j corner j's slot in that vertex's row.  Rows of 255 corners or
+ * more are left unwritten (slots are clipped at 255): build_clusters lists
+ * those vertices, and reads no such row.
  * One work-item per face (global size may exceed n_faces).
  * inputs   faces          (3F,) int, internal faces, packed
- *          position_in    (V,) int, the index of each vertex in the sequence
+ *          rows           (V,) int2, from vertex_rows
  *          corner_slots   (3F,) uchar, each corner's slot in its CSR row, clipped at 255
- *          entry_offsets  (V + 1,) int, the start of each sequence index's row
  * outputs  walk           (3F,) int4
  */
-__kernel void walk_entries(__global const int *faces, __global const int *position_in,
-                           __global const uchar *corner_slots, __global const int *entry_offsets,
+__kernel void walk_entries(__global const int *faces, __global const int2 *rows,
+                           __global const uchar *corner_slots,
                            // outputs
                            __global int4 *walk, const int n_faces)
 {
     int f = get_global_id(0);
     if (f >= n_faces)
         return;
-    int p0 = position_in[faces[3 * f]], p1 = position_in[faces[3 * f + 1]], p2 = position_in[faces[3 * f + 2]];
+    int2 r0 = rows[faces[3 * f]], r1 = rows[faces[3 * f + 1]], r2 = rows[faces[3 * f + 2]];
     int s0 = corner_slots[3 * f], s1 = corner_slots[3 * f + 1], s2 = corner_slots[3 * f + 2];
     int slots = s0 << 8 | s1 << 16 | s2 << 24;
     if (s0 != 255)
-        walk[entry_offsets[p0] + s0] = (int4)(p0, p1, p2, slots);
+        walk[r0.y + s0] = (int4)(r0.x, r1.x, r2.x, slots);
     if (s1 != 255)
-        walk[entry_offsets[p1] + s1] = (int4)(p0, p1, p2, slots | 1);
+        walk[r1.y + s1] = (int4)(r0.x, r1.x, r2.x, slots | 1);
     if (s2 != 255)
-        walk[entry_offsets[p2] + s2] = (int4)(p0, p1, p2, slots | 2);
+        walk[r2.y + s2] = (int4)(r0.x, r1.x, r2.x, slots | 2);
 }
 
 /* The local id of halo vertex p (a sequence index): found in the hash
@@ -83,6 +117,13 @@ CLN_INLINE int cln_halo_id(int p, int *keys, uchar *ids, int *n_table, __global 
     ids[slot] = (uchar)id;
     table[id] = sequence[p];
     return id;
+}
+
+/* The walk order of corner j at sequence index p: p * 4 + j when a cluster
+ * [start, end) owns p, else past every owned one. */
+CLN_INLINE long cln_walk_key(int p, int j, int start, int end)
+{
+    return (uint)(p - start) < (uint)(end - start) ? (long)p * 4 + j : LONG_MAX;
 }
 
 /* build_clusters -- the layout of candidate clusters, each written into
@@ -137,10 +178,11 @@ __kernel void build_clusters(__global const int2 *ranges, __global const int *se
             int4 w = walk[e];
             int p[3] = {w.x, w.y, w.z};
             int k = w.w & 3;
-            int first = k; /* the listing corner: least (p[j], j) among owned corners */
-            for (int j = 0; j < 3; ++j)
-                if (p[j] >= start && p[j] < end && (p[j] < p[first] || (p[j] == p[first] && j < first)))
-                    first = j;
+            /* the listing corner: least (p[j], j) among owned corners (without branches) */
+            long key0 = cln_walk_key(w.x, 0, start, end), key1 = cln_walk_key(w.y, 1, start, end);
+            long key2 = cln_walk_key(w.z, 2, start, end), least = min(key0, key1);
+            int first = key1 < key0 ? 1 : 0;
+            first = key2 < least ? 2 : first;
             if (first != k) { /* listed earlier in the walk: that corner's entry has the triangle */
                 int listing = entry_offsets[p[first]] + ((w.w >> (8 + 8 * first)) & 255);
                 entries[e] = (ushort)((entries[listing] & ~3) | k);

@@ -39,14 +39,11 @@ __kernel void count_corners(__global const int *faces, __global int *counts, con
 
 /* stream_bases -- one work-item per vertex v (global size may exceed V):
  * replace each stream's count at v by the number of v's corners in earlier
- * streams, store v's degree, and set v's unused slots to (v, v).
+ * streams, and store v's degree.
  * in/out   counts   (CLN_STREAMS * V) int: counts in, bases out
  * outputs  degrees  (V,) int, corners at v
- *          slots    (CLN_SLOTS * V * 2) int: the pair (v, v) at the slots
- *                   [degree, CLN_SLOTS) of v (row s * V + v); the others
- *                   are left for scatter_corners
  */
-__kernel void stream_bases(__global int *counts, __global int *degrees, __global int *slots, const int n_vertices)
+__kernel void stream_bases(__global int *counts, __global int *degrees, const int n_vertices)
 {
     int v = get_global_id(0);
     if (v >= n_vertices)
@@ -59,11 +56,6 @@ __kernel void stream_bases(__global int *counts, __global int *degrees, __global
         total += count;
     }
     degrees[v] = total;
-    for (int r = total; r < CLN_SLOTS; ++r) {
-        size_t row = (size_t)r * n_vertices + v;
-        slots[2 * row] = v;
-        slots[2 * row + 1] = v;
-    }
 }
 
 /* scatter_corners -- one work-item per stream (global size CLN_STREAMS):
@@ -71,48 +63,63 @@ __kernel void stream_bases(__global int *counts, __global int *degrees, __global
  * inputs   faces             (F * 3) int
  *          offsets           (V + 1,) int, CSR row starts (exclusive scan
  *                            of the degrees)
- *          overflow_offsets  (V + 1,) int, row starts of the pairs beyond
- *                            CLN_SLOTS (scan of max(degree - CLN_SLOTS, 0))
  * in/out   bases             (CLN_STREAMS * V) int, from stream_bases
  *                            (advanced past this stream's corners)
  * outputs  corners           (3F,) int, c at offsets[v] + r
  *          corner_slots      (3F,) uchar, min(r, 255) at c
- *          slots             (CLN_SLOTS * V * 2) int, the pair (j, k) of
- *                            the face rotated to (v, j, k), at row r * V + v
- *                            when r < CLN_SLOTS
- *          overflow          (n_overflow * 2) int, that pair at
- *                            overflow_offsets[v] + r - CLN_SLOTS otherwise
  */
-__kernel void scatter_corners(__global const int *faces, __global const int *offsets,
-                              __global const int *overflow_offsets, __global int *bases,
+__kernel void scatter_corners(__global const int *faces, __global const int *offsets, __global int *bases,
                               // outputs
-                              __global int *corners, __global uchar *corner_slots, __global int *slots,
-                              __global int *overflow, const int n_faces, const int n_vertices, const int chunk)
+                              __global int *corners, __global uchar *corner_slots, const int n_faces,
+                              const int n_vertices, const int chunk)
 {
     int s = get_global_id(0);
     if (s >= CLN_STREAMS)
         return;
     __global int *own = bases + (size_t)s * n_vertices;
-    int end = min(n_faces, s * chunk + chunk);
-    for (int f = s * chunk; f < end; ++f) {
-        int corner_vertex[3] = {faces[3 * f], faces[3 * f + 1], faces[3 * f + 2]};
-        for (int k = 0; k < 3; ++k) {
-            int v = corner_vertex[k];
-            int j = corner_vertex[k == 2 ? 0 : k + 1], l = corner_vertex[k == 0 ? 2 : k - 1];
-            int c = 3 * f + k;
-            int r = own[v]++;
-            corners[offsets[v] + r] = c;
-            corner_slots[c] = (uchar)min(r, 255);
-            if (r < CLN_SLOTS) {
-                size_t row = (size_t)r * n_vertices + v;
-                slots[2 * row] = j;
-                slots[2 * row + 1] = l;
-            } else {
-                int at = overflow_offsets[v] + r - CLN_SLOTS;
-                overflow[2 * at] = j;
-                overflow[2 * at + 1] = l;
-            }
+    int end = min(3 * n_faces, 3 * (s * chunk + chunk));
+    for (int c = 3 * s * chunk; c < end; ++c) {
+        int v = faces[c];
+        int r = own[v]++;
+        corners[offsets[v] + r] = c;
+        corner_slots[c] = (uchar)min(r, 255);
+    }
+}
+
+/* fused_slots -- the fused layout from the CSR: one work-item per vertex v
+ * (global size may exceed V).  Corner r of v's row, c = 3 f + k, gives the
+ * pair (j, l) of face f rotated to (v, j, l).
+ * inputs   faces             (F * 3) int
+ *          offsets, corners  the CSR: (V + 1,) int, (3F,) int
+ *          overflow_offsets  (V + 1,) int, row starts of the pairs beyond
+ *                            CLN_SLOTS (scan of max(degree - CLN_SLOTS, 0))
+ * outputs  slots             (CLN_SLOTS * V * 2) int, the pair of corner r
+ *                            at row r * V + v for r < CLN_SLOTS, (v, v) at
+ *                            the rows past v's degree
+ *          overflow          (n_overflow * 2) int, the pair of corner r at
+ *                            overflow_offsets[v] + r - CLN_SLOTS otherwise
+ */
+__kernel void fused_slots(__global const int *faces, __global const int *offsets, __global const int *corners,
+                          __global const int *overflow_offsets,
+                          // outputs
+                          __global int *slots, __global int *overflow, const int n_vertices)
+{
+    int v = get_global_id(0);
+    if (v >= n_vertices)
+        return;
+    int row = offsets[v], degree = offsets[v + 1] - row;
+    for (int r = 0; r < max(degree, CLN_SLOTS); ++r) {
+        int j = v, l = v;
+        if (r < degree) {
+            int c = corners[row + r];
+            int k = c % 3, base = c - k;
+            j = faces[base + (k == 2 ? 0 : k + 1)];
+            l = faces[base + (k == 0 ? 2 : k - 1)];
         }
+        __global int *pair = r < CLN_SLOTS ? slots + 2 * ((size_t)r * n_vertices + v)
+                                           : overflow + 2 * (overflow_offsets[v] + r - CLN_SLOTS);
+        pair[0] = j;
+        pair[1] = l;
     }
 }
 

@@ -278,47 +278,43 @@ CLN_INLINE float cln_row_term(CLN_POSITIONS positions, __global const int *csr_c
     return k == 0 ? w.x : (k == 1 ? w.y : w.z);
 }
 
-/* The raw sum of v's terms in its CSR order; *begin, *end and *spill are
- * v's row and overflow offset (for cln_row_term). */
+/* The raw sum of v's terms in its CSR order, each face's corners read from
+ * the faces: the same points, so the same terms as cln_row_term's. */
 CLN_INLINE void cln_row_sum(CLN_POSITIONS positions, __global const int *csr_offsets, __global const int *csr_corners,
-                            __global const int *slots, __global const int *overflow_offsets,
-                            __global const int2 *overflow, int v, int n_vertices, int *begin, int *end, int *spill,
-                            float *sx, float *sy, float *sz)
+                            __global const int *faces, int v, float *sx, float *sy, float *sz)
 {
-    *begin = csr_offsets[v];
-    *end = csr_offsets[v + 1];
-    *spill = overflow_offsets[v] - CLN_SLOTS - *begin;
-    float3 pv = CLN_POSITION(positions, v);
-    for (int e = *begin; e < *end; ++e) {
+    int end = csr_offsets[v + 1];
+    for (int e = csr_offsets[v]; e < end; ++e) {
+        int corner = csr_corners[e];
+        int k = corner % 3, base = corner - k;
+        float3 p0 = CLN_POSITION(positions, faces[base]), p1 = CLN_POSITION(positions, faces[base + 1]);
+        float3 p2 = CLN_POSITION(positions, faces[base + 2]);
         float ux, uy, uz;
-        float w = cln_row_term(positions, csr_corners, slots, overflow, v, pv, e, *begin, *spill, n_vertices, &ux, &uy,
-                               &uz);
-        cln_add_term(ux, uy, uz, w, sx, sy, sz);
+        float3 w;
+        cln_triangle_terms(p0, p1, p2, &ux, &uy, &uz, &w);
+        cln_add_term(ux, uy, uz, k == 0 ? w.x : (k == 1 ? w.y : w.z), sx, sy, sz);
     }
 }
 
 /* vertex_normals_rows -- every vertex from its CSR row, with the terms and
- * the order of the cluster kernels (so the same bits).
+ * the order of the cluster kernels (so the same bits); it needs no layout
+ * but the CSR.
  * One work-item per internal vertex v (global size may exceed n_vertices).
  * inputs   positions         internal order, layout per CLN_PACKED_POSITIONS
  *          csr_offsets       (V + 1,) int, csr_corners (3F,) int: f * 3 + k
- *          slots, overflow_offsets, overflow   the fused layout
- *                            (vertex_normals.cl), pairs in CSR order
+ *          faces             (3F,) int, internal faces, packed
  * outputs  normals           (V * 3) float, internal order
  */
 __kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *csr_offsets,
-                                  __global const int *csr_corners, __global const int *slots,
-                                  __global const int *overflow_offsets, __global const int2 *overflow,
+                                  __global const int *csr_corners, __global const int *faces,
                                   // outputs
                                   __global float *normals, const int n_vertices)
 {
     int v = get_global_id(0);
     if (v >= n_vertices)
         return;
-    int begin, end, spill;
     float sx = 0.0f, sy = 0.0f, sz = 0.0f;
-    cln_row_sum(positions, csr_offsets, csr_corners, slots, overflow_offsets, overflow, v, n_vertices, &begin, &end,
-                &spill, &sx, &sy, &sz);
+    cln_row_sum(positions, csr_offsets, csr_corners, faces, v, &sx, &sy, &sz);
     cln_store_unit(sx, sy, sz, v, normals);
 }
 
@@ -409,9 +405,10 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
  * others take the loop kernel whatever it says).  Recomputing them for the
  * test took ~40% of this kernel.
  * One work-item per vertex v (global size may exceed n_vertices).
- * inputs   positions (V * 3) float, packed; csr_offsets, csr_corners, slots,
- *          overflow_offsets, overflow as vertex_normals_rows; slot_links
- *          (V,) int, fan rule only
+ * inputs   positions (V * 3) float, packed; csr_offsets (V + 1,) int,
+ *          csr_corners (3F,) int: the CSR; slots, overflow_offsets, overflow:
+ *          the fused layout (vertex_normals.cl), pairs in CSR order;
+ *          slot_links (V,) int, fan rule only
  * outputs  kinds (V,) uchar, vertex_normals (V * 3) float
  */
 __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *csr_offsets,

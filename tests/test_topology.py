@@ -68,7 +68,7 @@ def test_reorder_mesh_keeps_the_mesh(queue):
 
 def _topology_arrays(topology) -> dict:
     names = ("csr_offsets", "csr_corners", "slots", "overflow_offsets", "overflow", "overflow_vertices")
-    names += ("row_vertex", "row_slot", "corner_links", "slot_links")
+    names += ("corner_slots", "row_vertex", "row_slot", "corner_links", "slot_links")
     return {name: np.asarray(getattr(topology, name)) for name in names}
 
 
@@ -101,7 +101,8 @@ def test_device_build_gives_the_host_arrays(reorder, queue):
         host = clnormals.Topology(faces, n_vertices, reorder=reorder)
         device = clnormals.Topology(faces, n_vertices, reorder=reorder)
         topology_build.build_corner_links(queue, device)
-        assert device.has_vertex_layout and device.has_corner_links
+        topology_build.build_fused_layout(queue, device)
+        assert device.has_vertex_layout and device.has_fused_layout and device.has_corner_links
         expected, found = _topology_arrays(host), _topology_arrays(device)
         for name in expected:
             assert found[name].dtype == expected[name].dtype, (label, name)
@@ -127,13 +128,15 @@ def test_device_build_is_used_by_the_kernels(queue, monkeypatch):
     monkeypatch.setattr(topology_module, "_pair_bit", host_build)  # used by the host's slot_links only
     clnormals.corner_normals(vertices, topology, rule="fan", queue=queue)
     clnormals.vertex_normals(vertices, topology, method="fused", queue=queue)
-    assert topology.has_vertex_layout and topology.has_corner_links
+    assert topology.has_vertex_layout and topology.has_fused_layout and topology.has_corner_links
 
 
 def test_set_layout_checks_shapes():
     topology = clnormals.Topology([[0, 1, 2]], 3)
     with pytest.raises(ValueError, match="csr_offsets"):
         empty = np.zeros(0, np.int32)
-        topology.set_vertex_layout(empty, empty, empty, np.zeros((18, 2), np.int32), np.zeros(4, np.int32), empty)
+        topology.set_vertex_layout(empty, empty, empty)
+    with pytest.raises(ValueError, match="overflow_offsets"):
+        topology.set_fused_layout(np.zeros((18, 2), np.int32), np.zeros(3, np.int32), np.zeros((0, 2), np.int32))
     with pytest.raises(ValueError, match="slot_links"):
         topology.set_corner_links(np.full(3, -1, np.int32), np.zeros(2, np.int32))

@@ -66,19 +66,26 @@ def _build_program(context: cl.Context) -> dict[str, cl.Kernel]:
     return kernels(context, "cluster_build.cl", CLN_TABLE=TABLE, CLN_TRIANGLES=TRIANGLES, CLN_HASH=HASH)
 
 
-def morton_sequence(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndarray:
-    """(V,) int32: the indices of ``positions`` ((V, 3) float32) in Morton
-    (Z-curve) order of a 1024^3 grid over their bounding box, ties by index.
+BOX_SAMPLE = 65536
+"""Positions the Morton grid's box is taken from (evenly strided): any box
+gives a valid order, points outside it are clamped to its faces."""
+
+
+def sorted_morton_keys(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndarray:
+    """(V,) uint64, sorted: ``code << 32 | i`` for each index i of
+    ``positions`` ((V, 3) float32), code its Morton (Z-curve) code in a
+    1024^3 grid over their bounding box (that of an evenly strided sample of
+    BOX_SAMPLE).  So the low 32 bits, in order, are the Morton order, ties
+    by index.
 
     The codes come from one kernel pass (cluster_build.cl, morton_keys), then
-    one sort of the (code, index) keys as uint64 (~4x faster here than an
-    argsort).  The numpy passes this replaces took ~170-250 ms at 2.22M
-    vertices; the kernel and the bounding box take ~30."""
+    one sort of the keys (~4x faster here than an argsort).  The numpy
+    passes this replaces took ~170-250 ms at 2.22M vertices."""
     n = positions.shape[0]
     if n == 0:
-        return np.zeros(0, np.int32)
-    axes = np.ascontiguousarray(positions.T)  # (3, V): row reductions are ~50x faster than column ones
-    low, high = axes.min(axis=1).astype(np.float64), axes.max(axis=1).astype(np.float64)
+        return np.zeros(0, np.uint64)
+    sample = np.ascontiguousarray(positions[:: max(1, n // BOX_SAMPLE)].T)  # rows reduce ~50x faster than columns
+    low, high = sample.min(axis=1).astype(np.float64), sample.max(axis=1).astype(np.float64)
     extent = float((high - low).max())
     scale = 1023.0 / extent if extent > 0 else 0.0
     program = _build_program(queue.context)
@@ -96,7 +103,39 @@ def morton_sequence(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndarray
         np.int32(n),
         wait_for=uploaded,
     )
-    return np.sort(keys.fetch([done])).astype(np.uint32).view(np.int32)
+    keys = keys.fetch([done])
+    keys.sort()
+    return keys
+
+
+def _sequence(queue: cl.CommandQueue, program, topology: Topology, keys: np.ndarray):
+    """The vertices in the order of ``keys`` (sorted_morton_keys): host
+    ``sequence`` ((V,) int32, internal ids) and ``entry_offsets`` ((V + 1,)
+    int32, where each sequence index's CSR row starts), and on the device
+    each vertex's (sequence index, row start) (kernels sequence_arrays and
+    vertex_rows; numpy's scattered gathers took ~150 ms at 2.22M)."""
+    context = queue.context
+    n = topology.n_vertices
+    sequence = _output(queue, np.empty(n, np.int32))
+    degrees = _output(queue, np.empty(n, np.int32))
+    done = buffers.launch(
+        program["sequence_arrays"],
+        queue,
+        n,
+        buffers.constant(context, keys),
+        buffers.constant(context, topology.csr_offsets),
+        sequence.buffer,
+        degrees.buffer,
+        np.int32(n),
+    )
+    entry_offsets = exclusive_scan(degrees.fetch([done]))
+    rows = buffers.new_buffer(context, 8 * n)
+    buffers.poison(queue, rows, 8 * n)
+    done = buffers.launch(
+        program["vertex_rows"], queue, n, sequence.buffer, buffers.constant(context, entry_offsets), rows, np.int32(n)
+    )
+    done.wait()  # before the constant buffer over entry_offsets goes
+    return sequence.array, entry_offsets, rows
 
 
 def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, group: int) -> ClusterLayout:
@@ -106,15 +145,13 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     context = queue.context
     n_vertices = topology.n_vertices
     order = topology.order  # internal -> caller
-    sequence = morton_sequence(queue, positions[order] if topology.is_reordered else positions)
-    position_in = np.empty(n_vertices, np.int32)
-    position_in[sequence] = np.arange(n_vertices, dtype=np.int32)
-    entry_offsets = exclusive_scan(np.diff(topology.csr_offsets)[sequence])
+    program = _build_program(context)
+    keys = sorted_morton_keys(queue, positions[order] if topology.is_reordered else positions)
+    sequence, entry_offsets, rows = _sequence(queue, program, topology, keys)
     n_entries = int(entry_offsets[-1])
     constant = lambda array: buffers.constant(context, array)  # noqa: E731
     sequence_buffer, entry_offsets_buffer = constant(sequence), constant(entry_offsets)
-    program = _build_program(context)
-    walk = _walk(queue, program, topology, constant(position_in), entry_offsets_buffer)
+    walk = _walk(queue, program, topology, rows)
     entries = buffers.new_buffer(context, 2 * n_entries)
     buffers.poison(queue, entries, 2 * n_entries)
 
@@ -176,9 +213,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     )
 
 
-def _walk(
-    queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topology, position_in, entry_offsets
-) -> cl.Buffer:
+def _walk(queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topology, rows: cl.Buffer) -> cl.Buffer:
     """(3F,) int4 on the device: the CSR rows in sequence order, each corner
     with its face's corners' sequence indices and row slots (walk_entries)."""
     context = queue.context
@@ -191,9 +226,8 @@ def _walk(
         queue,
         n_faces,
         constant(topology.internal_faces),
-        position_in,
+        rows,
         constant(topology.corner_slots),
-        entry_offsets,
         walk,
         np.int32(n_faces),
     )

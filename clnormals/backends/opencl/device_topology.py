@@ -84,22 +84,20 @@ class TopologyConstants:
             return buffer
 
     def _build_on_device(self, name: str) -> None:
-        if name not in _VERTEX_LAYOUT and name not in _CORNER_LINKS:
+        build = _DEVICE_BUILDS.get(name)
+        if build is None:
             return
         device = self.context.devices[0]
-        if not topology_build.can_build(device, self.topology):
-            return
-        queue = cl.CommandQueue(self.context, device)
-        if name in _CORNER_LINKS:
-            topology_build.build_corner_links(queue, self.topology)
-        else:
-            topology_build.build_vertex_layout(queue, self.topology)
+        if topology_build.can_build(device, self.topology):
+            build(cl.CommandQueue(self.context, device), self.topology)
 
 
-_VERTEX_LAYOUT = frozenset(
-    {"csr_offsets", "csr_corners", "slots", "overflow_offsets", "overflow", "overflow_vertices", "row_slot"}
-)  # row_slot: from the corner ranks
-_CORNER_LINKS = frozenset({"corner_links", "slot_links"})
+_CSR = ("csr_offsets", "csr_corners", "corner_slots", "row_slot", "overflow_vertices")
+_DEVICE_BUILDS = {
+    **dict.fromkeys(_CSR, topology_build.build_vertex_layout),
+    **dict.fromkeys(("slots", "overflow_offsets", "overflow"), topology_build.build_fused_layout),
+    **dict.fromkeys(("corner_links", "slot_links"), topology_build.build_corner_links),
+}  # row_slot: from the corner slots
 
 
 class _Entry:

@@ -4,11 +4,13 @@ instead of by the host's numpy pipeline of sorts.
 A counting sort of the corners by vertex in face streams, as the one-shot
 kernel streams (vertex_stream.stream_count): per-stream counts, their
 per-vertex prefix, one host scan of the degrees, then a scatter that places
-every corner in the CSR, the fused layout's slots and the overflow rows at
-once; the fan rule's edge adjacency is a per-vertex pass over the slot
-pairs (connectivity looked up in ``topology.slot_reach``).  The
+every corner in the CSR.  The fused layout's slots and overflow rows are a
+per-vertex pass over the CSR, made only when asked for (the fused kernel,
+corner normals); the fan rule's edge adjacency is a per-vertex pass over
+the slot pairs (connectivity looked up in ``topology.slot_reach``).  The
 arrays are handed to the Topology (``set_vertex_layout``,
-``set_corner_links``), which would otherwise compute the same ones itself.
+``set_fused_layout``, ``set_corner_links``), which would otherwise compute
+the same ones itself.
 Only on devices that run streams and share host memory (the kernels write
 the host arrays in place, through buffers.HostOutput).
 """
@@ -42,21 +44,20 @@ def exclusive_scan(counts: np.ndarray) -> np.ndarray:
 
 
 def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
-    """Compute ``topology``'s CSR, corner row slots and fused layout on the
-    device and hand them to it (no-op if it already has them)."""
+    """Compute ``topology``'s CSR and corner row slots on the device and
+    hand them to it (no-op if it already has them)."""
     with _lock:
         if topology.has_vertex_layout:
             return
         context = queue.context
         faces = buffers.constant(context, topology.internal_faces)
         n_vertices, n_faces = topology.n_vertices, topology.n_faces
+        program = _program(queue, n_vertices)
         streams = stream_count(queue.device, n_vertices, 4)
-        program = kernels(context, "topology_build.cl", CLN_STREAMS=streams, CLN_SLOTS=SLOTS)
         chunk = np.int32(-(-n_faces // streams))
         counts = buffers.spares.take(context, "corner_counts", 4 * streams * n_vertices)
         zeroed = cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * streams * n_vertices)
         degrees = _output(queue, np.empty(n_vertices, np.int32))
-        slots = _output(queue, np.empty((SLOTS * n_vertices, 2), np.int32))  # set by stream_bases and scatter_corners
         counted = buffers.launch(
             program["count_corners"],
             queue,
@@ -75,42 +76,75 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
             n_vertices,
             counts,
             degrees.buffer,
-            slots.buffer,
             np.int32(n_vertices),
             wait_for=[counted],
         )
-        degree_of = degrees.fetch([based])
-        offsets = exclusive_scan(degree_of)
-        overflow_offsets = exclusive_scan(np.maximum(degree_of - SLOTS, 0))
+        offsets = exclusive_scan(degrees.fetch([based]))
         corners = _output(queue, np.empty(3 * n_faces, np.int32))
         corner_slots = _output(queue, np.empty(3 * n_faces, np.uint8))
-        overflow = _output(queue, np.empty((int(overflow_offsets[-1]), 2), np.int32))
         scattered = buffers.launch(
             program["scatter_corners"],
             queue,
             (streams,),
             faces,
             buffers.constant(context, offsets),
-            buffers.constant(context, overflow_offsets),
             counts,
             corners.buffer,
             corner_slots.buffer,
-            slots.buffer,
-            overflow.buffer,
             np.int32(n_faces),
             np.int32(n_vertices),
             chunk,
             local_size=(1,),
         )
-        arrays = [output.fetch([scattered]) for output in (corners, corner_slots, slots, overflow)]
+        arrays = [output.fetch([scattered]) for output in (corners, corner_slots)]
         buffers.spares.give(context, {"corner_counts": counts})  # every kernel reading it has completed
-        topology.set_vertex_layout(offsets, arrays[0], arrays[1], arrays[2], overflow_offsets, arrays[3])
+        topology.set_vertex_layout(offsets, *arrays)
+
+
+def build_fused_layout(queue: cl.CommandQueue, topology: Topology) -> None:
+    """Compute ``topology``'s fused layout (slots and overflow) on the
+    device from its CSR (built first) and hand it over.  Apart from the CSR:
+    the cluster layout and the rows kernel never read it, and its 48 B per
+    vertex of slots took most of the counting sort's scatter."""
+    build_vertex_layout(queue, topology)
+    with _lock:
+        if topology.has_fused_layout:
+            return
+        context = queue.context
+        n_vertices = topology.n_vertices
+        offsets = topology.csr_offsets
+        overflow_offsets = exclusive_scan(np.maximum(np.diff(offsets) - SLOTS, 0))
+        slots = _output(queue, np.empty((SLOTS * n_vertices, 2), np.int32))
+        overflow = _output(queue, np.empty((int(overflow_offsets[-1]), 2), np.int32))
+        if n_vertices:
+            constant = functools.partial(buffers.constant, context)
+            done = buffers.launch(
+                _program(queue, n_vertices)["fused_slots"],
+                queue,
+                n_vertices,
+                constant(topology.internal_faces),
+                constant(offsets),
+                constant(topology.csr_corners),
+                constant(overflow_offsets),
+                slots.buffer,
+                overflow.buffer,
+                np.int32(n_vertices),
+            )
+            slots.fetch([done])
+            overflow.fetch([done])
+        topology.set_fused_layout(slots.array, overflow_offsets, overflow.array)
+
+
+def _program(queue: cl.CommandQueue, n_vertices: int) -> dict[str, cl.Kernel]:
+    """topology_build.cl, with the stream count of a mesh of ``n_vertices``."""
+    streams = stream_count(queue.device, n_vertices, 4)
+    return kernels(queue.context, "topology_build.cl", CLN_STREAMS=streams, CLN_SLOTS=SLOTS)
 
 
 def build_corner_links(queue: cl.CommandQueue, topology: Topology) -> None:
     """Compute ``topology.corner_links`` and ``slot_links`` on the device
     (after the vertex layout they need) and hand them over."""
-    build_vertex_layout(queue, topology)
+    build_fused_layout(queue, topology)
     with _lock:
         if topology.has_corner_links:
             return
@@ -119,9 +153,7 @@ def build_corner_links(queue: cl.CommandQueue, topology: Topology) -> None:
         links = _output(queue, np.empty(3 * topology.n_faces, np.int32))
         slot_links = _output(queue, np.empty(n_vertices, np.int32))
         if n_vertices:
-            # the vertex layout's program (same defines): no second build
-            streams = stream_count(queue.device, n_vertices, 4)
-            program = kernels(context, "topology_build.cl", CLN_STREAMS=streams, CLN_SLOTS=SLOTS)
+            program = _program(queue, n_vertices)  # the vertex layout's (same defines): no second build
             constant = functools.partial(buffers.constant, context)
             csr = (constant(topology.csr_offsets), constant(topology.csr_corners), constant(topology.slots))
             reach = constant(slot_reach())
