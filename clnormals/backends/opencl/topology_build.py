@@ -143,7 +143,7 @@ def _program(queue: cl.CommandQueue, n_vertices: int) -> dict[str, cl.Kernel]:
 
 def build_corner_links(queue: cl.CommandQueue, topology: Topology) -> None:
     """Compute ``topology.corner_links`` and ``slot_links`` on the device
-    (after the vertex layout they need) and hand them over."""
+    (after the fused layout they read) and hand them over."""
     build_fused_layout(queue, topology)
     with _lock:
         if topology.has_corner_links:
