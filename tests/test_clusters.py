@@ -244,3 +244,22 @@ def test_concurrent_first_calls_share_one_layout(queue, monkeypatch):
         results = list(pool.map(lambda _: clnormals.vertex_normals(vertices, topology, queue=queue), range(24)))
     assert len(built) == 1
     assert all(np.array_equal(result, expected) for result in results)
+
+
+@pytest.mark.parametrize("reorder", [None, "rcm"])
+def test_layout_built_through_copies_as_on_a_discrete_gpu(reorder, queue, monkeypatch):
+    """With every buffer copied to and from the device (as on a GPU with its
+    own memory; here PoCL told it shares none), the layout and the results
+    are the same: nothing reads a device result the host was not handed."""
+    from clnormals.backends.opencl import buffers
+
+    vertices, faces = procedural_mesh(1500, seed=9)
+    shared = clnormals.vertex_normals(
+        vertices, clnormals.Topology(faces, len(vertices), reorder=reorder), method="clusters", queue=queue
+    )
+    monkeypatch.setattr(buffers, "shares_host_memory", lambda device: False)
+    _check_layout(queue, vertices, faces, reorder)
+    topology = clnormals.Topology(faces, len(vertices), reorder=reorder)
+    copied = clnormals.vertex_normals(vertices, topology, method="clusters", queue=queue)
+    assert np.array_equal(shared, copied)
+    assert_matches_reference(copied, vertices, faces, "area")

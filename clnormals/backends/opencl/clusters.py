@@ -129,12 +129,12 @@ def _sequence(queue: cl.CommandQueue, program, topology: Topology, keys: np.ndar
         np.int32(n),
     )
     entry_offsets = exclusive_scan(degrees.fetch([done]))
+    sequence.fetch([done])
     rows = buffers.new_buffer(context, 8 * n)
     buffers.poison(queue, rows, 8 * n)
-    done = buffers.launch(
+    buffers.launch(
         program["vertex_rows"], queue, n, sequence.buffer, buffers.constant(context, entry_offsets), rows, np.int32(n)
     )
-    done.wait()  # before the constant buffer over entry_offsets goes
     return sequence.array, entry_offsets, rows
 
 
