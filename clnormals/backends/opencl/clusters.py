@@ -11,10 +11,11 @@ limits are summed by a per-vertex kernel with the same terms in the same
 order.  So the result is independent of the cut: the same bits whatever
 the positions the layout was built from.
 
-The layout is built on the device from the Topology's vertex -> corner CSR
-in rounds: every candidate cluster is built into a fixed-size slot; those
-past a limit are cut in two and built again, a single vertex past them is
-listed.  The host then packs the slots of the clusters that fit.
+The layout is built on the device from the Topology's vertex -> corner CSR:
+its rows are laid out in the Morton order once (walk_entries), then every
+candidate cluster is built into a fixed-size slot, in rounds: those past a
+limit are cut in two and built again, a single vertex past them is listed.
+A kernel then packs the slots of the clusters that fit.
 """
 
 from __future__ import annotations
