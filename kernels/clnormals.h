@@ -78,6 +78,28 @@ CLN_INLINE void cln_store3(float3 value, size_t row, __global float *array)
     vstore3(value, row, array);
 }
 
+/* dot(a, b) and length(a) of float3s written out: PoCL 3.0 calls its
+ * builtins out of line in scalar kernels (the cluster kernel's). */
+CLN_INLINE float cln_dot3(float3 a, float3 b)
+{
+    return a.x * b.x + a.y * b.y + a.z * b.z;
+}
+
+CLN_INLINE float cln_length3(float3 a)
+{
+    return CLN_SQRT(cln_dot3(a, a));
+}
+
+/* select(a, b, c) for float3 with c a vector relational result (each lane
+ * -1 for true, 0 for false), as bit masks: PoCL 3.0 calls its vector select
+ * out of line in scalar code (those calls and the spills around them were
+ * the top of the cluster kernel's angle-weighting profile), and lane-wise
+ * ternaries became branches (slower still). */
+CLN_INLINE float3 cln_select3(float3 a, float3 b, int3 c)
+{
+    return as_float3((as_int3(a) & ~c) | (as_int3(b) & c));
+}
+
 /* Position arrays come in two layouts, chosen by CLN_PACKED_POSITIONS:
  * 1: (V * 3) packed floats (the caller's array), 0: (V,) float4 (padded
  * internal copy).  CLN_LOAD_XYZ reads one row into three scalars: PoCL 3.0's
@@ -256,10 +278,10 @@ CLN_INLINE float3 cln_face_corner_weights(float3 p0, float3 p1, float3 p2, float
                     cln_atan2_nonneg(len_c, -dot(e12, e01)),
                     cln_atan2_nonneg(len_c, -dot(e20, e12)));
 #else
-    float l01 = length(e01), l12 = length(e12), l20 = length(e20);
+    float l01 = cln_length3(e01), l12 = cln_length3(e12), l20 = cln_length3(e20);
     float3 ab = (float3)(l01 * l20, l12 * l01, l20 * l12);
     /* (|c| / ab) / ab: no overflow; ab under 1e-30 (edges < ~1e-15) adds nothing */
-    return select((float3)(0.0f), ((float3)(len_c) / ab) / ab, isgreater(ab, (float3)(1e-30f)));
+    return cln_select3((float3)(0.0f), ((float3)(len_c) / ab) / ab, ab > 1e-30f);
 #endif
 }
 #endif

@@ -37,6 +37,10 @@
 
 #define CLN_CORNER_WEIGHTED (CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX)
 
+/* Below, float3 comparisons by operator, |x| by mask and dot products by
+ * cln_dot3: PoCL 3.0 calls isgreater, isless, fabs and dot on vectors out
+ * of line in these (scalar) kernels, spilling around each call (with them,
+ * the angle weighting took 2x as long). */
 /* c = a x b, and on a sliver (sin of the angle between a and b below 0.1)
  * the same from the face's two shortest edges (cln_stable_cross: exact to
  * float32 precision where the plain product loses ~eps / sin of direction).
@@ -45,28 +49,32 @@
 CLN_INLINE void cln_guarded_cross(float3 a, float3 b, float *cx, float *cy, float *cz)
 {
     cln_cross(a.x, a.y, a.z, b.x, b.y, b.z, cx, cy, cz);
-    if (*cx * *cx + *cy * *cy + *cz * *cz < 0.01f * dot(a, a) * dot(b, b))
+    if (*cx * *cx + *cy * *cy + *cz * *cz < 0.01f * cln_dot3(a, a) * cln_dot3(b, b))
         cln_stable_cross(a.x, a.y, a.z, b.x, b.y, b.z, cx, cy, cz);
 }
 
 #if CLN_WEIGHTING == CLN_ANGLE
-/* cln_atan2_nonneg on three lanes at once, with vector selects: these
- * kernels run scalar code, where the scalar form's selects became branches
- * (1.4x slower over a whole cluster kernel, measured). */
+/* cln_atan2_nonneg on three lanes at once, with lane selects
+ * (cln_select3): these kernels run scalar code, where the scalar form's
+ * selects became branches (1.4x slower over a whole cluster kernel,
+ * measured).  Its reduced argument is rounded differently from the scalar
+ * form's (every kernel of this file uses this one, so they agree). */
 CLN_INLINE float3 cln_atan2_nonneg3(float3 y, float3 x)
 {
-    float3 ax = fabs(x);
-    int3 steep = isgreater(y, ax);
-    float3 hi = select(ax, y, steep), lo = select(y, ax, steep);
-    float3 t = select((float3)(0.0f), lo / hi, isgreater(hi, (float3)(0.0f))); /* in [0, 1] */
-    int3 above_pi8 = isgreater(t, (float3)(0.41421356f));
-    float3 u = select(t, (t - 1.0f) / (t + 1.0f), above_pi8);
+    float3 ax = as_float3(as_int3(x) & 0x7FFFFFFF); /* |x| */
+    int3 steep = y > ax;
+    float3 hi = cln_select3(ax, y, steep), lo = cln_select3(y, ax, steep);
+    float3 t = cln_select3((float3)(0.0f), lo / hi, hi > 0.0f); /* in [0, 1] */
+    int3 above_pi8 = t > 0.41421356f;
+    /* (t - 1) / (t + 1) from lo and hi: a division beside t's, not after it
+     * (the two in a row were the kernel's longest stall) */
+    float3 u = cln_select3(t, (lo - hi) / (lo + hi), above_pi8);
     float3 z = u * u;
     float3 r = (((8.05374449538e-2f * z - 1.38776856032e-1f) * z + 1.99777106478e-1f) * z - 3.33329491539e-1f) * z * u
                + u;
-    r += select((float3)(0.0f), (float3)(0.78539816f), above_pi8);
-    r = select(r, 1.57079633f - r, steep);
-    return select(r, 3.14159265f - r, isless(x, (float3)(0.0f)));
+    r += cln_select3((float3)(0.0f), (float3)(0.78539816f), above_pi8);
+    r = cln_select3(r, 1.57079633f - r, steep);
+    return cln_select3(r, 3.14159265f - r, x < 0.0f);
 }
 #endif
 
@@ -91,7 +99,7 @@ CLN_INLINE void cln_triangle_terms(float3 p0, float3 p1, float3 p2, float *ux, f
     *uz = cz * inv_len_c;
 #if CLN_WEIGHTING == CLN_ANGLE
     float3 e01 = p1 - p0, e12 = p2 - p1, e20 = p0 - p2; /* corner k's edges: a = e[k], b = -e[k+2] */
-    float3 dots = -(float3)(dot(e01, e20), dot(e12, e01), dot(e20, e12));
+    float3 dots = -(float3)(cln_dot3(e01, e20), cln_dot3(e12, e01), cln_dot3(e20, e12));
     *w = inv_len_c > 0.0f ? cln_atan2_nonneg3((float3)(cc * inv_len_c), dots) : (float3)(0.0f);
 #elif CLN_WEIGHTING == CLN_MAX
     *w = inv_len_c > 0.0f ? cln_face_corner_weights(p0, p1, p2, cc * inv_len_c) : (float3)(0.0f);
