@@ -180,16 +180,9 @@ class Topology:
         internal corner's position in its CSR row clipped at 255): tests
         compare them element for element."""
         n_vertices, n_corners = self.n_vertices, 3 * self.n_faces
-        for name, array, shape in (
-            ("csr_offsets", csr_offsets, (n_vertices + 1,)),
-            ("csr_corners", csr_corners, (n_corners,)),
-        ):
-            if array.dtype != np.int32 or array.shape != shape:
-                raise ValueError(f"{name}: expected int32 {shape}; found {array.dtype} {array.shape}")
-        if corner_slots.dtype != np.uint8 or corner_slots.shape != (n_corners,):
-            raise ValueError(
-                f"corner_slots: expected uint8 ({n_corners},); found {corner_slots.dtype} {corner_slots.shape}"
-            )
+        _check_layout_array("csr_offsets", csr_offsets, np.int32, (n_vertices + 1,))
+        _check_layout_array("csr_corners", csr_corners, np.int32, (n_corners,))
+        _check_layout_array("corner_slots", corner_slots, np.uint8, (n_corners,))
         self.__dict__["_csr"] = (_frozen(csr_offsets), _frozen(csr_corners))
         self.__dict__["_corner_slots"] = _frozen(corner_slots)
 
@@ -197,14 +190,9 @@ class Topology:
         """Take the fused layout from a faster builder (see set_vertex_layout):
         int32, shapes as the properties document."""
         n_vertices = self.n_vertices
-        for name, array, shape in (
-            ("slots", slots, (SLOTS * n_vertices, 2)),
-            ("overflow_offsets", overflow_offsets, (n_vertices + 1,)),
-        ):
-            if array.dtype != np.int32 or array.shape != shape:
-                raise ValueError(f"{name}: expected int32 {shape}; found {array.dtype} {array.shape}")
-        if overflow.dtype != np.int32 or overflow.shape != (int(overflow_offsets[-1]), 2):
-            raise ValueError(f"overflow: expected int32 ({int(overflow_offsets[-1])}, 2); found {overflow.shape}")
+        _check_layout_array("slots", slots, np.int32, (SLOTS * n_vertices, 2))
+        _check_layout_array("overflow_offsets", overflow_offsets, np.int32, (n_vertices + 1,))
+        _check_layout_array("overflow", overflow, np.int32, (int(overflow_offsets[-1]), 2))
         self.__dict__["_pairs"] = (_frozen(slots), _frozen(overflow_offsets), _frozen(overflow))
 
     @property
@@ -215,12 +203,8 @@ class Topology:
     def set_corner_links(self, corner_links, slot_links) -> None:
         """Take ``corner_links`` and ``slot_links`` from a faster builder
         (see set_vertex_layout)."""
-        for name, array, size in (
-            ("corner_links", corner_links, 3 * self.n_faces),
-            ("slot_links", slot_links, self.n_vertices),
-        ):
-            if array.dtype != np.int32 or array.shape != (size,):
-                raise ValueError(f"{name}: expected int32 ({size},); found {array.dtype} {array.shape}")
+        _check_layout_array("corner_links", corner_links, np.int32, (3 * self.n_faces,))
+        _check_layout_array("slot_links", slot_links, np.int32, (self.n_vertices,))
         self.__dict__["corner_links"] = _frozen(corner_links)
         self.__dict__["slot_links"] = _frozen(slot_links)
 
@@ -417,6 +401,12 @@ class Topology:
         links[one] = (other - other % 3 + (other + 1) % 3).astype(np.int32)
         links[other] = (one - one % 3 + (one + 1) % 3).astype(np.int32)
         return _frozen(links)
+
+
+def _check_layout_array(name: str, array: np.ndarray, dtype, shape: tuple) -> None:
+    """ValueError unless a layout array handed to a Topology has this dtype and shape."""
+    if array.dtype != dtype or array.shape != shape:
+        raise ValueError(f"{name}: expected {np.dtype(dtype).name} {shape}; found {array.dtype} {array.shape}")
 
 
 def _pair_bit(s: int, t: int) -> int:

@@ -112,9 +112,11 @@ def sorted_morton_keys(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndar
 def _sequence(queue: cl.CommandQueue, program, topology: Topology, keys: np.ndarray):
     """The vertices in the order of ``keys`` (sorted_morton_keys): host
     ``sequence`` ((V,) int32, internal ids) and ``entry_offsets`` ((V + 1,)
-    int32, where each sequence index's CSR row starts), and on the device
-    each vertex's (sequence index, row start) (kernels sequence_arrays and
-    vertex_rows; numpy's scattered gathers took ~150 ms at 2.22M)."""
+    int32, where each sequence index's CSR row starts), the same two on the
+    device, and there each vertex's (sequence index, row start) (kernels
+    sequence_arrays and vertex_rows; numpy's scattered gathers took ~150 ms
+    at 2.22M).  Returns ``(sequence, entry_offsets, device_buffers)``, the
+    buffers by name: "sequence", "entry_offsets", "rows"."""
     context = queue.context
     n = topology.n_vertices
     sequence = _output(queue, np.empty(n, np.int32))
@@ -131,12 +133,13 @@ def _sequence(queue: cl.CommandQueue, program, topology: Topology, keys: np.ndar
     )
     entry_offsets = exclusive_scan(degrees.fetch([done]))
     sequence.fetch([done])
-    rows = buffers.new_buffer(context, 8 * n)
-    buffers.poison(queue, rows, 8 * n)
+    device = {"sequence": sequence.buffer, "entry_offsets": buffers.constant(context, entry_offsets)}
+    device["rows"] = buffers.new_buffer(context, 8 * n)
+    buffers.poison(queue, device["rows"], 8 * n)
     buffers.launch(
-        program["vertex_rows"], queue, n, sequence.buffer, buffers.constant(context, entry_offsets), rows, np.int32(n)
+        program["vertex_rows"], queue, n, device["sequence"], device["entry_offsets"], device["rows"], np.int32(n)
     )
-    return sequence.array, entry_offsets, rows
+    return sequence.array, entry_offsets, device
 
 
 def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, group: int) -> ClusterLayout:
@@ -148,11 +151,11 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     order = topology.order  # internal -> caller
     program = _build_program(context)
     keys = sorted_morton_keys(queue, positions[order] if topology.is_reordered else positions)
-    sequence, entry_offsets, rows = _sequence(queue, program, topology, keys)
+    sequence, entry_offsets, device = _sequence(queue, program, topology, keys)
     n_entries = int(entry_offsets[-1])
     constant = lambda array: buffers.constant(context, array)  # noqa: E731
-    sequence_buffer, entry_offsets_buffer = constant(sequence), constant(entry_offsets)
-    walk = _walk(queue, program, topology, rows)
+    sequence_buffer, entry_offsets_buffer = device["sequence"], device["entry_offsets"]
+    walk = _walk(queue, program, topology, device["rows"])
     entries = buffers.new_buffer(context, 2 * n_entries)
     buffers.poison(queue, entries, 2 * n_entries)
 
