@@ -78,6 +78,19 @@ CLN_INLINE void cln_store3(float3 value, size_t row, __global float *array)
     vstore3(value, row, array);
 }
 
+/* Integer min and max written out: PoCL 3.0 calls its builtins out of line
+ * in scalar kernels (count_ranks at 2.22M vertices: 35 ms with min(), 22
+ * without). */
+CLN_INLINE int cln_min(int a, int b)
+{
+    return a < b ? a : b;
+}
+
+CLN_INLINE int cln_max(int a, int b)
+{
+    return a > b ? a : b;
+}
+
 /* dot(a, b) and length(a) of float3s written out: PoCL 3.0 calls its
  * builtins out of line in scalar kernels (the cluster kernel's). */
 CLN_INLINE float cln_dot3(float3 a, float3 b)

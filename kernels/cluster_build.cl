@@ -35,20 +35,20 @@
  * sequence index's row length.
  * One work-item per sequence index (global size may exceed n).
  * inputs   keys         (V,) ulong, sorted: code << 32 | internal vertex id
- *          csr_offsets  (V + 1,) int, the CSR's row starts
+ *          degrees      (V,) int, each vertex's number of corners
  * outputs  sequence     (V,) int, the vertex at each sequence index
- *          degrees      (V,) int, the CSR row length of sequence[i]
+ *          by_sequence  (V,) int, the degree of sequence[i]
  */
-__kernel void sequence_arrays(__global const ulong *keys, __global const int *csr_offsets,
+__kernel void sequence_arrays(__global const ulong *keys, __global const int *degrees,
                               // outputs
-                              __global int *sequence, __global int *degrees, const int n)
+                              __global int *sequence, __global int *by_sequence, const int n)
 {
     int i = get_global_id(0);
     if (i >= n)
         return;
     int v = (int)(uint)keys[i];
     sequence[i] = v;
-    degrees[i] = csr_offsets[v + 1] - csr_offsets[v];
+    by_sequence[i] = degrees[v];
 }
 
 /* vertex_rows -- for each vertex, its sequence index and where its row
@@ -180,7 +180,7 @@ __kernel void build_clusters(__global const int2 *ranges, __global const int *se
             int k = w.w & 3;
             /* the listing corner: least (p[j], j) among owned corners (without branches) */
             long key0 = cln_walk_key(w.x, 0, start, end), key1 = cln_walk_key(w.y, 1, start, end);
-            long key2 = cln_walk_key(w.z, 2, start, end), least = min(key0, key1);
+            long key2 = cln_walk_key(w.z, 2, start, end), least = key0 < key1 ? key0 : key1;
             int first = key1 < key0 ? 1 : 0;
             first = key2 < least ? 2 : first;
             if (first != k) { /* listed earlier in the walk: that corner's entry has the triangle */

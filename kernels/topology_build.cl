@@ -37,6 +37,52 @@ __kernel void count_corners(__global const int *faces, __global int *counts, con
         own[faces[c]] += 1;
 }
 
+/* count_ranks -- count_corners that also ranks each corner among its
+ * vertex's corners in its own stream: with its stream's base at the vertex
+ * (stream_bases, then stream_slots), its slot in the vertex's CSR row, for
+ * the cluster layout built without the CSR.  One work-item per stream
+ * (global size CLN_STREAMS).
+ * inputs   faces   (F * 3) int
+ * in/out   counts  (CLN_STREAMS * V) int, zero on entry: as count_corners
+ * outputs  slots   (3F,) uchar, min(rank in its stream, 255) at c
+ */
+__kernel void count_ranks(__global const int *faces, __global int *counts,
+                          // outputs
+                          __global uchar *slots, const int n_faces, const int n_vertices, const int chunk)
+{
+    int s = get_global_id(0);
+    if (s >= CLN_STREAMS)
+        return;
+    __global int *own = counts + (size_t)s * n_vertices;
+    int end = min(3 * n_faces, 3 * (s * chunk + chunk));
+    for (int c = 3 * s * chunk; c < end; ++c) {
+        int rank = own[faces[c]]++;
+        slots[c] = (uchar)cln_min(rank, 255);
+    }
+}
+
+/* stream_slots -- count_ranks' ranks of the corners past stream 0 made
+ * slots in their rows: the stream's base at the vertex added (stream 0's
+ * base is 0).  One work-item per such corner c = first + id (global size
+ * may exceed 3F - first).
+ * inputs   faces   (F * 3) int
+ *          bases   (CLN_STREAMS * V) int, from stream_bases
+ * in/out   slots   (3F,) uchar: ranks in, min(slot, 255) out
+ */
+__kernel void stream_slots(__global const int *faces, __global const int *bases, __global uchar *slots,
+                           const int first, const int n_faces, const int n_vertices, const int chunk)
+{
+    int c = first + get_global_id(0);
+    if (c >= 3 * n_faces)
+        return;
+    int rank = slots[c];
+    if (rank == 255)
+        return;
+    int s = c / (3 * chunk);
+    int slot = rank + bases[(size_t)s * n_vertices + faces[c]];
+    slots[c] = (uchar)cln_min(slot, 255);
+}
+
 /* stream_bases -- one work-item per vertex v (global size may exceed V):
  * replace each stream's count at v by the number of v's corners in earlier
  * streams, and store v's degree.
@@ -82,7 +128,7 @@ __kernel void scatter_corners(__global const int *faces, __global const int *off
         int v = faces[c];
         int r = own[v]++;
         corners[offsets[v] + r] = c;
-        corner_slots[c] = (uchar)min(r, 255);
+        corner_slots[c] = (uchar)cln_min(r, 255);
     }
 }
 
@@ -108,7 +154,7 @@ __kernel void fused_slots(__global const int *faces, __global const int *offsets
     if (v >= n_vertices)
         return;
     int row = offsets[v], degree = offsets[v + 1] - row;
-    for (int r = 0; r < max(degree, CLN_SLOTS); ++r) {
+    for (int r = 0; r < cln_max(degree, CLN_SLOTS); ++r) {
         int j = v, l = v;
         if (r < degree) {
             int c = corners[row + r];
@@ -166,7 +212,7 @@ __kernel void link_corners(__global const int *vertices, __global const int *off
     /* the pairs of v's first CLN_ROW_CACHE corners, read once (the pairwise
      * loop below reads each degree times) */
     int nexts[CLN_ROW_CACHE], previous[CLN_ROW_CACHE];
-    for (int q = 0; q < min(degree, CLN_ROW_CACHE); ++q) {
+    for (int q = 0; q < cln_min(degree, CLN_ROW_CACHE); ++q) {
         size_t at = q < CLN_SLOTS ? 2 * ((size_t)q * n_vertices + v) : (size_t)2 * (spill + q);
         __global const int *pair = q < CLN_SLOTS ? slots : overflow;
         nexts[q] = pair[at];
@@ -188,11 +234,11 @@ __kernel void link_corners(__global const int *vertices, __global const int *off
         bool linked = forward == 1 && backward == 1 && v != w;
         links[corners[begin + r]] = linked ? corners[begin + partner] : -1;
         if (linked && r < CLN_SLOTS && partner < CLN_SLOTS && partner != r) {
-            int s = min(r, partner), t = max(r, partner);
+            int s = cln_min(r, partner), t = cln_max(r, partner);
             mask |= 1 << CLN_PAIR_BIT(s, t);
         }
     }
-    int used = min(degree, CLN_SLOTS);
+    int used = cln_min(degree, CLN_SLOTS);
     int all_used = (1 << used) - 1;
     bool connected = used <= 1 || (reach[mask] & all_used) == all_used;
     slot_links[v] = mask | (connected ? 1 << CLN_PAIR_BITS : 0) | (used << (CLN_PAIR_BITS + 1));
@@ -235,12 +281,12 @@ __kernel void link_slots(__global const int *offsets, __global const int *corner
             partner = back ? q : partner;
         }
         bool linked = r < degree && forward == 1 && backward == 1 && v != w;
-        int s = min(r, partner), t = max(r, partner);
+        int s = cln_min(r, partner), t = cln_max(r, partner);
         mask |= linked && partner != r ? 1 << CLN_PAIR_BIT(s, t) : 0;
         if (fits && r < degree)
             links[corners[begin + r]] = linked ? corners[begin + partner] : -1;
     }
-    int used = min(degree, CLN_SLOTS);
+    int used = cln_min(degree, CLN_SLOTS);
     int all_used = (1 << used) - 1;
     bool connected = used <= 1 || (reach[mask] & all_used) == all_used;
     if (fits)

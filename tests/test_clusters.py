@@ -102,6 +102,28 @@ def test_layout_invariants_on_a_real_mesh(queue):
     _check_layout(queue, np.asarray(mesh.vertices, np.float32), mesh.faces)
 
 
+@pytest.mark.parametrize("repeats", [0, 300])
+def test_layout_from_stream_ranks_equals_the_layout_from_the_csr(repeats, queue):
+    """Built without a CSR (each corner's rank in its face stream plus the
+    stream's base), the layout is the one a CSR gives, element for element,
+    also where rows pass 255 corners (a face repeated); and the CSR is only
+    built for the listed vertices' rows."""
+    mesh = load_real_mesh("fandisk.obj") if "fandisk.obj" in REAL_MESHES else trimesh.creation.icosphere(4)
+    vertices = np.asarray(mesh.vertices, np.float32)
+    faces = np.vstack([mesh.faces, np.repeat(mesh.faces[:1], repeats, axis=0)]).astype(np.int32)
+    group = clusters.group_size(queue.context, "area")
+    from_ranks = clnormals.Topology(faces, len(vertices))
+    layout = clusters.build(queue, from_ranks, vertices, group)
+    assert from_ranks.has_vertex_layout == (layout.n_listed > 0) == (repeats > 0)
+    from_csr = clnormals.Topology(faces, len(vertices))
+    assert from_csr.csr_offsets.size == len(vertices) + 1  # the host's CSR: the build takes its slots, as one stream
+    expected = clusters.build(queue, from_csr, vertices, group)
+    got, want = _layout_arrays(queue, layout, len(vertices)), _layout_arrays(queue, expected, len(vertices))
+    assert (layout.n_clusters, layout.n_listed) == (expected.n_clusters, expected.n_listed)
+    for name, array in want.items():
+        assert np.array_equal(got[name], array), name
+
+
 def _fan(n_rim: int) -> tuple[np.ndarray, np.ndarray]:
     """A cone: a centre vertex with n_rim faces (its 1-ring passes any cluster's table)."""
     angles = np.linspace(0, 2 * np.pi, n_rim, endpoint=False)

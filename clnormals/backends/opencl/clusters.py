@@ -11,8 +11,10 @@ limits are summed by a per-vertex kernel with the same terms in the same
 order.  So the result is independent of the cut: the same bits whatever
 the positions the layout was built from.
 
-The layout is built on the device from the Topology's vertex -> corner CSR:
-its rows are laid out in the Morton order once (walk_entries), then every
+The layout is built on the device from each vertex's degree and each
+corner's slot in its CSR row (the counting sort's counts, without its
+scatter, where the Topology has no CSR yet: topology_build.corner_slots):
+the rows are laid out in the Morton order once (walk_entries), then every
 candidate cluster is built into a fixed-size slot, in rounds: those past a
 limit are cut in two and built again, a single vertex past them is listed.
 A kernel then packs the slots of the clusters that fit.
@@ -27,7 +29,7 @@ import pyopencl as cl
 
 from ...topology import Topology
 from ...validate import WEIGHTINGS
-from . import buffers
+from . import buffers, topology_build
 from .programs import kernels
 from .topology_build import exclusive_scan
 
@@ -73,8 +75,16 @@ gives a valid order, points outside it are clamped to its faces."""
 
 
 def sorted_morton_keys(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndarray:
-    """(V,) uint64, sorted: ``code << 32 | i`` for each index i of
-    ``positions`` ((V, 3) float32), code its Morton (Z-curve) code in a
+    """enqueue_morton_keys, waited for."""
+    return enqueue_morton_keys(queue, positions)()
+
+
+def enqueue_morton_keys(queue: cl.CommandQueue, positions: np.ndarray):
+    """Enqueue the Morton keys of ``positions``; returns a function that
+    waits for them and returns them sorted (the device may run other
+    kernels meanwhile, while the host sorts).  The keys: (V,) uint64,
+    ``code << 32 | i`` for each index i of ``positions`` ((V, 3) float32),
+    code its Morton (Z-curve) code in a
     1024^3 grid over their bounding box (that of an evenly strided sample of
     BOX_SAMPLE).  So the low 32 bits, in order, are the Morton order, ties
     by index.
@@ -84,15 +94,16 @@ def sorted_morton_keys(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndar
     passes this replaces took ~170-250 ms at 2.22M vertices."""
     n = positions.shape[0]
     if n == 0:
-        return np.zeros(0, np.uint64)
+        return lambda: np.zeros(0, np.uint64)
     sample = np.ascontiguousarray(positions[:: max(1, n // BOX_SAMPLE)].T)  # rows reduce ~50x faster than columns
     low, high = sample.min(axis=1).astype(np.float64), sample.max(axis=1).astype(np.float64)
     extent = float((high - low).max())
     scale = 1023.0 / extent if extent > 0 else 0.0
     program = _build_program(queue.context)
     keys = _output(queue, np.empty(n, np.uint64))
-    packed = np.ascontiguousarray(positions, np.float32)  # alive until the kernel is done (zero-copy)
+    packed = np.ascontiguousarray(positions, np.float32)
     source, uploaded = buffers.upload(queue, packed)
+    inputs = [packed, source]  # alive until the kernel is done (zero-copy)
     done = buffers.launch(
         program["morton_keys"],
         queue,
@@ -104,34 +115,54 @@ def sorted_morton_keys(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndar
         np.int32(n),
         wait_for=uploaded,
     )
-    keys = keys.fetch([done])
-    keys.sort()
-    return keys
+
+    def sorted_keys() -> np.ndarray:
+        array = keys.fetch([done])
+        inputs.clear()
+        array.sort()
+        return array
+
+    return sorted_keys
 
 
-def _sequence(queue: cl.CommandQueue, program, topology: Topology, keys: np.ndarray):
+def _corner_slots(queue: cl.CommandQueue, topology: Topology) -> topology_build.CornerSlots:
+    """Each vertex's degree and each corner's slot in its row: from the CSR
+    where the Topology has one or the device cannot build it, else by the
+    device's counting sort without its scatter (topology_build.corner_slots)."""
+    if topology.has_vertex_layout or not topology_build.can_build(queue.device, topology):
+        context = queue.context
+        degrees = buffers.constant(context, np.diff(topology.csr_offsets).astype(np.int32))
+        slots = buffers.constant(context, topology.corner_slots)
+        return topology_build.CornerSlots(degrees, slots, cl.enqueue_marker(queue))
+    return topology_build.corner_slots(queue, topology)
+
+
+def _sequence(queue: cl.CommandQueue, program, keys: np.ndarray, degrees: cl.Buffer, wait_for):
     """The vertices in the order of ``keys`` (sorted_morton_keys): host
     ``sequence`` ((V,) int32, internal ids) and ``entry_offsets`` ((V + 1,)
     int32, where each sequence index's CSR row starts), the same two on the
     device, and there each vertex's (sequence index, row start) (kernels
     sequence_arrays and vertex_rows; numpy's scattered gathers took ~150 ms
-    at 2.22M).  Returns ``(sequence, entry_offsets, device_buffers)``, the
-    buffers by name: "sequence", "entry_offsets", "rows"."""
+    at 2.22M), from ``degrees`` ((V,) int on the device, each vertex's
+    number of corners, written once ``wait_for`` completes).  Returns
+    ``(sequence, entry_offsets, device_buffers)``, the buffers by name:
+    "sequence", "entry_offsets", "rows"."""
     context = queue.context
-    n = topology.n_vertices
+    n = len(keys)
     sequence = _output(queue, np.empty(n, np.int32))
-    degrees = _output(queue, np.empty(n, np.int32))
+    by_sequence = _output(queue, np.empty(n, np.int32))
     done = buffers.launch(
         program["sequence_arrays"],
         queue,
         n,
         buffers.constant(context, keys),
-        buffers.constant(context, topology.csr_offsets),
+        degrees,
         sequence.buffer,
-        degrees.buffer,
+        by_sequence.buffer,
         np.int32(n),
+        wait_for=wait_for,
     )
-    entry_offsets = exclusive_scan(degrees.fetch([done]))
+    entry_offsets = exclusive_scan(by_sequence.fetch([done]))
     sequence.fetch([done])
     device = {"sequence": sequence.buffer, "entry_offsets": buffers.constant(context, entry_offsets)}
     device["rows"] = buffers.new_buffer(context, 8 * n)
@@ -150,12 +181,14 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     n_vertices = topology.n_vertices
     order = topology.order  # internal -> caller
     program = _build_program(context)
-    keys = sorted_morton_keys(queue, positions[order] if topology.is_reordered else positions)
-    sequence, entry_offsets, device = _sequence(queue, program, topology, keys)
+    sort_keys = enqueue_morton_keys(queue, positions[order] if topology.is_reordered else positions)
+    corners = _corner_slots(queue, topology)  # on the device while the host sorts the keys
+    keys = sort_keys()
+    sequence, entry_offsets, device = _sequence(queue, program, keys, corners.degrees, [corners.done])
     n_entries = int(entry_offsets[-1])
     constant = lambda array: buffers.constant(context, array)  # noqa: E731
     sequence_buffer, entry_offsets_buffer = device["sequence"], device["entry_offsets"]
-    walk = _walk(queue, program, topology, device["rows"])
+    walk = _walk(queue, program, topology, device["rows"], corners.slots)
     entries = buffers.new_buffer(context, 2 * n_entries)
     buffers.poison(queue, entries, 2 * n_entries)
 
@@ -192,6 +225,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
             [np.stack([failed[:, 0], middle], axis=1), np.stack([middle, failed[:, 1]], axis=1)]
         ).astype(np.int32)
 
+    buffers.spares.give(context, corners.spares)  # the walk that read them has completed
     packed = _pack(queue, program, topology, rounds)
     layout_buffers = {
         "ranges": constant(packed.ranges),
@@ -203,7 +237,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         "entries": entries,
     }
     listed_vertices = sequence[np.concatenate(listed)]
-    layout_buffers.update(_listed_buffers(context, topology, listed_vertices))
+    layout_buffers.update(_listed_buffers(queue, topology, listed_vertices))
     return ClusterLayout(
         group=group,
         n_clusters=len(packed.ranges),
@@ -217,21 +251,23 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     )
 
 
-def _walk(queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topology, rows: cl.Buffer) -> cl.Buffer:
+def _walk(
+    queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topology, rows: cl.Buffer, slots: cl.Buffer
+) -> cl.Buffer:
     """(3F,) int4 on the device: the CSR rows in sequence order, each corner
-    with its face's corners' sequence indices and row slots (walk_entries)."""
+    with its face's corners' sequence indices and row slots (walk_entries),
+    from ``slots`` ((3F,) uchar, each corner's slot in its row)."""
     context = queue.context
     n_faces = topology.n_faces
     walk = buffers.new_buffer(context, 48 * n_faces)
     buffers.poison(queue, walk, 48 * n_faces)
-    constant = lambda array: buffers.constant(context, array)  # noqa: E731
     buffers.launch(
         program["walk_entries"],
         queue,
         n_faces,
-        constant(topology.internal_faces),
+        buffers.constant(context, topology.internal_faces),
         rows,
-        constant(topology.corner_slots),
+        slots,
         walk,
         np.int32(n_faces),
     )
@@ -298,9 +334,19 @@ def _pack(queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topol
     return _Packed(np.ascontiguousarray(ranges[by_start]), table_offsets, triangle_offsets, table, triangles)
 
 
-def _listed_buffers(context: cl.Context, topology: Topology, listed: np.ndarray) -> dict[str, cl.Buffer]:
+def _listed_buffers(queue: cl.CommandQueue, topology: Topology, listed: np.ndarray) -> dict[str, cl.Buffer]:
     """The rows of the listed (internal) vertices: caller ids, CSR row
-    offsets, each corner's face in caller ids and which corner it is."""
+    offsets, each corner's face in caller ids and which corner it is.  Only
+    a mesh with listed vertices (few, of ~128 corners or more) needs the
+    CSR: built here on the device where it can be."""
+    context = queue.context
+    if not listed.size:
+        empty = np.zeros(0, np.int32)
+        return {name: buffers.constant(context, empty) for name in ("listed", "listed_faces", "listed_corners")} | {
+            "listed_offsets": buffers.constant(context, np.zeros(1, np.int32))
+        }
+    if topology_build.can_build(queue.device, topology):
+        topology_build.build_vertex_layout(queue, topology)
     csr_offsets, csr_corners = topology.csr_offsets, topology.csr_corners
     starts, ends = csr_offsets[listed], csr_offsets[listed + 1]
     corners = np.concatenate([csr_corners[s:e] for s, e in zip(starts, ends, strict=True)] or [np.zeros(0, np.int32)])

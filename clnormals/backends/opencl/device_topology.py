@@ -55,7 +55,6 @@ class TopologyConstants:
         ((V, 3) float32, caller order) giving the locality order."""
         if self._clusters is not None:  # every call asks: no locks once built
             return self._clusters
-        self["csr_offsets"], self["csr_corners"]  # the CSR, built on the device where it can be
         with self._lock:
             if self._clusters is None:
                 group = clusters.group_size(self.context, weighting)

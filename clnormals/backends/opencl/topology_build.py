@@ -4,7 +4,9 @@ instead of by the host's numpy pipeline of sorts.
 A counting sort of the corners by vertex in face streams, as the one-shot
 kernel streams (vertex_stream.stream_count): per-stream counts, their
 per-vertex prefix, one host scan of the degrees, then a scatter that places
-every corner in the CSR.  The fused layout's slots and overflow rows are a
+every corner in the CSR.  The cluster layout needs only each corner's slot
+in its row (``corner_slots``): the same count, a pass adding the streams'
+bases, no scatter.  The fused layout's slots and overflow rows are a
 per-vertex pass over the CSR, made only when asked for (the fused kernel,
 corner normals); the fan rule's edge adjacency is a per-vertex pass over
 the slot pairs (connectivity looked up in ``topology.slot_reach``).  The
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import threading
+from dataclasses import dataclass, field
 
 import numpy as np
 import pyopencl as cl
@@ -99,6 +102,71 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
         arrays = [output.fetch([scattered]) for output in (corners, corner_slots)]
         buffers.spares.give(context, {"corner_counts": counts})  # every kernel reading it has completed
         topology.set_vertex_layout(offsets, *arrays)
+
+
+@dataclass
+class CornerSlots:
+    """Each vertex's degree and each corner's slot in its vertex's CSR row
+    (the Topology's ``corner_slots``), without the rows themselves: what
+    the cluster layout is built from (clusters.build).  Device buffers,
+    valid once ``done`` completes."""
+
+    degrees: cl.Buffer  # (V,) int, corners at each vertex
+    slots: cl.Buffer  # (3F,) uchar, each corner's slot in its vertex's row, clipped at 255
+    done: cl.Event
+    spares: dict = field(default_factory=dict)  # from buffers.spares: give back once its readers complete
+
+
+def corner_slots(queue: cl.CommandQueue, topology: Topology) -> CornerSlots:
+    """``topology``'s CornerSlots on a device that builds layouts
+    (``can_build``): the counting sort's count and base passes and a pass
+    adding the bases to the later streams' ranks, but no scatter (it was
+    ~90 ms of a cluster layout's ~560 at 2.22M vertices).  Enqueued, not
+    waited for."""
+    context = queue.context
+    n_vertices, n_faces = topology.n_vertices, topology.n_faces
+    program = _program(queue, n_vertices)
+    streams = stream_count(queue.device, n_vertices, 4)
+    chunk = -(-n_faces // streams)
+    counts = buffers.spares.take(context, "corner_counts", 4 * streams * n_vertices)
+    zeroed = cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, max(4 * streams * n_vertices, 4))
+    slots = buffers.spares.take(context, "corner_slots", 3 * n_faces)
+    degrees = buffers.new_buffer(context, 4 * n_vertices)
+    buffers.poison(queue, slots, 3 * n_faces)
+    buffers.poison(queue, degrees, 4 * n_vertices)
+    faces = buffers.constant(context, topology.internal_faces)
+    counted = buffers.launch(
+        program["count_ranks"],
+        queue,
+        (streams,),
+        faces,
+        counts,
+        slots,
+        np.int32(n_faces),
+        np.int32(n_vertices),
+        np.int32(chunk),
+        local_size=(1,),
+        wait_for=[zeroed],
+    )
+    done = buffers.launch(
+        program["stream_bases"], queue, n_vertices, counts, degrees, np.int32(n_vertices), wait_for=[counted]
+    )
+    first = 3 * min(chunk, n_faces)  # the first corner past stream 0
+    if first < 3 * n_faces:
+        done = buffers.launch(
+            program["stream_slots"],
+            queue,
+            3 * n_faces - first,
+            faces,
+            counts,
+            slots,
+            np.int32(first),
+            np.int32(n_faces),
+            np.int32(n_vertices),
+            np.int32(chunk),
+            wait_for=[done],
+        )
+    return CornerSlots(degrees, slots, done, spares={"corner_counts": counts, "corner_slots": slots})
 
 
 def build_fused_layout(queue: cl.CommandQueue, topology: Topology) -> None:
