@@ -73,6 +73,14 @@ CLN_INLINE float3 cln_load3(size_t row, __global const float *array)
     return vload3(row, array);
 }
 
+/* The same, by three scalar loads: PoCL 3.0 calls vload3 out of line in
+ * kernels it does not vectorize (in the one-shot stream kernel at 2.22M
+ * vertices, ~40% of its samples; in the rows kernels ~35%). */
+CLN_INLINE float3 cln_load3_scalar(size_t row, __global const float *array)
+{
+    return (float3)(array[3 * row], array[3 * row + 1], array[3 * row + 2]);
+}
+
 CLN_INLINE void cln_store3(float3 value, size_t row, __global float *array)
 {
     vstore3(value, row, array);
@@ -120,7 +128,7 @@ CLN_INLINE float3 cln_select3(float3 a, float3 b, int3 c)
 #ifdef CLN_PACKED_POSITIONS
 #if CLN_PACKED_POSITIONS
 #define CLN_POSITIONS __global const float *
-#define CLN_POSITION(p, i) cln_load3((i), (p))
+#define CLN_POSITION(p, i) cln_load3_scalar((i), (p))
 #define CLN_LOAD_XYZ(p, i, X, Y, Z) \
     { int o_ = 3 * (i); X = (p)[o_]; Y = (p)[o_ + 1]; Z = (p)[o_ + 2]; }
 #else

@@ -65,7 +65,8 @@ __kernel void stream_sums(__global const float *positions,
             bad = min(bad, f);
             continue;
         }
-        float3 p0 = vload3(i0, positions), p1 = vload3(i1, positions), p2 = vload3(i2, positions);
+        float3 p0 = cln_load3_scalar(i0, positions), p1 = cln_load3_scalar(i1, positions);
+        float3 p2 = cln_load3_scalar(i2, positions);
         float3 a = p1 - p0, b = p2 - p0;
         float cx, cy, cz;
         cln_stable_cross(a.x, a.y, a.z, b.x, b.y, b.z, &cx, &cy, &cz);
