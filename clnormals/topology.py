@@ -139,9 +139,9 @@ class Topology:
         return _frozen(rank)
 
     @cached_property
-    def _internal(self) -> tuple[np.ndarray, np.ndarray]:
-        if self.reorder is None:
-            return self.faces, _frozen(np.arange(self.n_faces, dtype=np.int32))
+    def _internal(self) -> tuple[np.ndarray, np.ndarray | None]:
+        if self.reorder is None:  # the face order only when asked for: 4 B a face to make
+            return self.faces, None
         renumbered = self.rank[self.faces]
         by_min_vertex = np.argsort(renumbered.min(axis=1), kind="stable").astype(np.int32)
         return _frozen(np.ascontiguousarray(renumbered[by_min_vertex])), _frozen(by_min_vertex)
@@ -157,7 +157,11 @@ class Topology:
     @property
     def face_order(self) -> np.ndarray:
         """(F,) int32, caller index of internal face i."""
-        return self._internal[1]
+        return self._identity_face_order if self.reorder is None else self._internal[1]
+
+    @cached_property
+    def _identity_face_order(self) -> np.ndarray:
+        return _frozen(np.arange(self.n_faces, dtype=np.int32))
 
     # -- layouts computed elsewhere -------------------------------------------
 

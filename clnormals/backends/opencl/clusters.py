@@ -179,9 +179,9 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     caller order: only their locality matters) into ranges of ``group``."""
     context = queue.context
     n_vertices = topology.n_vertices
-    order = topology.order  # internal -> caller
     program = _build_program(context)
-    sort_keys = enqueue_morton_keys(queue, positions[order] if topology.is_reordered else positions)
+    internal_positions = positions[topology.order] if topology.is_reordered else positions
+    sort_keys = enqueue_morton_keys(queue, internal_positions)
     corners = _corner_slots(queue, topology)  # on the device while the host sorts the keys
     keys = sort_keys()
     sequence, entry_offsets, device = _sequence(queue, program, keys, corners.degrees, [corners.done])
@@ -301,7 +301,8 @@ def _pack(queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topol
     triangles = buffers.new_buffer(context, 4 * n_triangles)
     buffers.poison(queue, table, 4 * n_table)
     buffers.poison(queue, triangles, 4 * n_triangles)
-    order = buffers.constant(context, topology.order)
+    # read only when reordered (an identity order is a 4 B/vertex array to make and read)
+    order = buffers.constant(context, topology.order if topology.is_reordered else np.zeros(1, np.int32))
     moved, events, kept = 0, [], []  # kept: the moves' host arrays, until the kernels are done
     for (_, round_sizes, round_table, round_triangles), slots in zip(rounds, fitting, strict=True):
         to = destination[moved : moved + len(slots)]
@@ -350,10 +351,9 @@ def _listed_buffers(queue: cl.CommandQueue, topology: Topology, listed: np.ndarr
     csr_offsets, csr_corners = topology.csr_offsets, topology.csr_corners
     starts, ends = csr_offsets[listed], csr_offsets[listed + 1]
     corners = np.concatenate([csr_corners[s:e] for s, e in zip(starts, ends, strict=True)] or [np.zeros(0, np.int32)])
-    order = topology.order
     faces = topology.internal_faces[corners // 3]
     if topology.is_reordered:
-        faces, listed = order[faces], order[listed]
+        faces, listed = topology.order[faces], topology.order[listed]
     constant = lambda array: buffers.constant(context, array)  # noqa: E731
     return {
         "listed": constant(listed.astype(np.int32)),
