@@ -188,7 +188,11 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     n_entries = int(entry_offsets[-1])
     constant = lambda array: buffers.constant(context, array)  # noqa: E731
     sequence_buffer, entry_offsets_buffer = device["sequence"], device["entry_offsets"]
-    walk = _walk(queue, program, topology, device["rows"], corners.slots)
+    # scratch from buffers.spares, given back once the build's kernels are done: a fresh 213 MB walk
+    # (2.22M vertices) faulted in at 90-180 ms among other work here, against ~70 ms for a kept one
+    spare: dict[str, cl.Buffer] = {}
+    walk = _scratch(context, spare, "cluster_walk", 48 * topology.n_faces)
+    walk = _walk(queue, program, topology, device["rows"], corners.slots, walk)
     entries = buffers.new_buffer(context, 2 * n_entries)
     buffers.poison(queue, entries, 2 * n_entries)
 
@@ -198,8 +202,9 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     while len(candidates):
         n = len(candidates)
         sizes = _output(queue, np.empty((n, 2), np.int32))
-        table = buffers.new_buffer(context, 4 * n * TABLE)
-        triangles = buffers.new_buffer(context, 4 * n * TRIANGLES)
+        in_spares = spare if not rounds else None  # later rounds hold a few cut clusters
+        table = _scratch(context, in_spares, "cluster_table_slots", 4 * n * TABLE)
+        triangles = _scratch(context, in_spares, "cluster_triangle_slots", 4 * n * TRIANGLES)
         built = buffers.launch(
             program["build_clusters"],
             queue,
@@ -225,8 +230,8 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
             [np.stack([failed[:, 0], middle], axis=1), np.stack([middle, failed[:, 1]], axis=1)]
         ).astype(np.int32)
 
-    buffers.spares.give(context, corners.spares)  # the walk that read them has completed
     packed = _pack(queue, program, topology, rounds)
+    buffers.spares.give(context, {**corners.spares, **spare})  # every kernel reading them has completed
     layout_buffers = {
         "ranges": constant(packed.ranges),
         "table_offsets": constant(packed.table_offsets),
@@ -251,15 +256,29 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     )
 
 
+def _scratch(context: cl.Context, spare: dict | None, name: str, nbytes: int) -> cl.Buffer:
+    """A read-write buffer of at least ``nbytes``: from ``buffers.spares``
+    and recorded in ``spare`` (for giving back), or new if ``spare`` is None."""
+    if spare is None:
+        return buffers.new_buffer(context, nbytes)
+    spare[name] = buffers.spares.take(context, name, nbytes)
+    return spare[name]
+
+
 def _walk(
-    queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topology, rows: cl.Buffer, slots: cl.Buffer
+    queue: cl.CommandQueue,
+    program: dict[str, cl.Kernel],
+    topology: Topology,
+    rows: cl.Buffer,
+    slots: cl.Buffer,
+    walk: cl.Buffer,
 ) -> cl.Buffer:
-    """(3F,) int4 on the device: the CSR rows in sequence order, each corner
-    with its face's corners' sequence indices and row slots (walk_entries),
-    from ``slots`` ((3F,) uchar, each corner's slot in its row)."""
+    """Fill ``walk`` ((3F,) int4, at least 48 F bytes) on the device: the
+    CSR rows in sequence order, each corner with its face's corners'
+    sequence indices and row slots (walk_entries), from ``slots`` ((3F,)
+    uchar, each corner's slot in its row).  Returns it."""
     context = queue.context
     n_faces = topology.n_faces
-    walk = buffers.new_buffer(context, 48 * n_faces)
     buffers.poison(queue, walk, 48 * n_faces)
     buffers.launch(
         program["walk_entries"],
