@@ -68,9 +68,11 @@ def diagnose(vertices, faces=None) -> Diagnosis:
     """
     vertices, faces = validate.split_mesh(vertices, faces, "faces")
     vertices = validate.positions(vertices)[0].astype(np.float64)  # zero area is scale-free
-    faces = validate.faces(faces, len(vertices)).astype(np.int64)
-    p0, p1, p2 = (np.take(vertices, faces[:, k], axis=0) for k in range(3))  # ~4x faster than vertices[...] here
-    a, b = p1 - p0, p2 - p0
+    faces = validate.faces(faces, len(vertices))  # int32: half the bytes of every index temporary below
+    # in a fresh process (the command) each new temporary is page faults, so the passes reuse them
+    p0, a, b = (np.take(vertices, faces[:, k], axis=0) for k in range(3))  # ~4x faster than vertices[...] here
+    a -= p0
+    b -= p0
     # the cross product's components, written out (np.cross was ~3x slower here);
     # zero exactly when the face has zero area
     cross_x = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
@@ -85,18 +87,22 @@ def diagnose(vertices, faces=None) -> Diagnosis:
     # directed edges of the faces that are not repeated-index triangles
     proper = faces[~repeated]
     heads, tails = proper.ravel(), proper[:, [1, 2, 0]].ravel()
-    low, high = np.minimum(heads, tails), np.maximum(heads, tails)
     # one sort of (edge key, direction bit): runs of equal edge keys are the
     # edges, the bits in a run its forward half-edges (~3x faster here than
     # np.unique with its inverse)
     n = max(1, len(vertices))
-    keys = np.sort((low * n + high) * 2 + (heads < tails))
+    keys = np.minimum(heads, tails).astype(np.int64)
+    keys *= n
+    keys += np.maximum(heads, tails)
+    keys <<= 1
+    keys |= heads < tails
+    keys.sort()
     edge_keys = keys >> 1
     starts = np.flatnonzero(np.r_[True, edge_keys[1:] != edge_keys[:-1]]) if keys.size else np.zeros(0, np.int64)
     count = np.diff(np.r_[starts, keys.size])
-    forward_count = np.add.reduceat(keys & 1, starts) if keys.size else np.zeros(0, np.int64)
-    unique = edge_keys[starts]
-    edges = np.column_stack([unique // n, unique % n]).astype(np.int64)
+    keys &= 1
+    forward_count = np.add.reduceat(keys, starts) if keys.size else np.zeros(0, np.int64)
+    edges = np.stack(np.divmod(edge_keys[starts], n), axis=1).astype(np.int64)
     two = count == 2
     inconsistent = two & (forward_count != 1)
     return Diagnosis(

@@ -75,6 +75,44 @@ def test_diagnose_counts_every_defect():
     assert "boundary edges" in str(open_box)
 
 
+def _literal_diagnosis(vertices, faces):
+    """diagnose's arrays by a plain loop over the faces (an oracle for it)."""
+    vertices, faces = np.asarray(vertices, np.float64), np.asarray(faces, np.int64)
+    degenerate, half_edges = [], {}
+    for f, (i, j, k) in enumerate(faces):
+        a, b = vertices[j] - vertices[i], vertices[k] - vertices[i]
+        cross = (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+        if len({i, j, k}) < 3 or not any(cross):
+            degenerate.append(f)
+        if len({i, j, k}) < 3:
+            continue
+        for head, tail in ((i, j), (j, k), (k, i)):
+            half_edges.setdefault((min(head, tail), max(head, tail)), []).append(head < tail)
+    edges = sorted(half_edges)
+    used = set(faces.ravel().tolist())
+    return {
+        "degenerate_faces": degenerate,
+        "isolated_vertices": [v for v in range(len(vertices)) if v not in used],
+        "boundary_edges": [e for e in edges if len(half_edges[e]) == 1],
+        "non_manifold_edges": [e for e in edges if len(half_edges[e]) > 2],
+        "inconsistent_edges": [e for e in edges if len(half_edges[e]) == 2 and sum(half_edges[e]) != 1],
+    }
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_diagnose_matches_a_literal_loop(seed):
+    """On small random meshes full of repeated indices, zero-area faces,
+    edges of one, two and more faces and unused vertices."""
+    rng = np.random.default_rng(seed)
+    vertices = rng.integers(0, 3, (30, 3)).astype(np.float64)  # a coarse grid: many collinear triples
+    faces = rng.integers(0, 25, (60, 3))  # vertices 25-29 unused
+    report = diagnose(vertices, faces)
+    for name, expected in _literal_diagnosis(vertices, faces).items():
+        got = getattr(report, name)
+        assert got.dtype == np.int64, name
+        assert got.tolist() == [list(e) if isinstance(e, tuple) else e for e in expected], name
+
+
 # -- files in and out ---------------------------------------------------------------------------
 
 
