@@ -124,6 +124,25 @@ def test_layout_from_stream_ranks_equals_the_layout_from_the_csr(repeats, queue)
         assert np.array_equal(got[name], array), name
 
 
+def test_build_scratch_is_kept_for_the_next_build_within_its_budget(queue, monkeypatch):
+    """The walk goes back to buffers.spares after a build, unless it passes
+    KEPT_SCRATCH_BYTES; either way the next build gives the same layout."""
+    from clnormals.backends.opencl import buffers
+
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    vertices, faces = mesh.vertices.astype(np.float32), np.asarray(mesh.faces, np.int32)
+    group = clusters.group_size(queue.context, "area")
+    layouts = []
+    for limit in (clusters.KEPT_SCRATCH_BYTES, 0):
+        monkeypatch.setattr(clusters, "KEPT_SCRATCH_BYTES", limit)
+        buffers.spares.take(queue.context, "cluster_walk", 0)  # whatever an earlier build left
+        layouts.append(clusters.build(queue, clnormals.Topology(faces, len(vertices)), vertices, group))
+        kept = buffers.spares._kept.get(queue.context, {})
+        assert ("cluster_walk" in kept) == (limit > 0)
+    first, second = (_layout_arrays(queue, layout, len(vertices)) for layout in layouts)
+    assert all(np.array_equal(first[name], second[name]) for name in first)
+
+
 def _fan(n_rim: int) -> tuple[np.ndarray, np.ndarray]:
     """A cone: a centre vertex with n_rim faces (its 1-ring passes any cluster's table)."""
     angles = np.linspace(0, 2 * np.pi, n_rim, endpoint=False)

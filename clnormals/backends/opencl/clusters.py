@@ -256,10 +256,18 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     )
 
 
+KEPT_SCRATCH_BYTES = 256 << 20
+"""The largest build scratch buffer kept in ``buffers.spares`` between
+builds (the walk is 48 B a face: 213 MB at 2.22M vertices); a larger one is
+fresh each build and freed after it, rather than held on the context for
+good (the one-shot accumulators' budget, vertex_stream.SCRATCH_BYTES)."""
+
+
 def _scratch(context: cl.Context, spare: dict | None, name: str, nbytes: int) -> cl.Buffer:
     """A read-write buffer of at least ``nbytes``: from ``buffers.spares``
-    and recorded in ``spare`` (for giving back), or new if ``spare`` is None."""
-    if spare is None:
+    and recorded in ``spare`` (for giving back), or new if ``spare`` is None
+    or ``nbytes`` passes KEPT_SCRATCH_BYTES."""
+    if spare is None or nbytes > KEPT_SCRATCH_BYTES:
         return buffers.new_buffer(context, nbytes)
     spare[name] = buffers.spares.take(context, name, nbytes)
     return spare[name]
