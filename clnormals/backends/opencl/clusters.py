@@ -205,6 +205,8 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         in_spares = spare if not rounds else None  # later rounds hold a few cut clusters
         table = _scratch(context, in_spares, "cluster_table_slots", 4 * n * TABLE)
         triangles = _scratch(context, in_spares, "cluster_triangle_slots", 4 * n * TRIANGLES)
+        buffers.poison(queue, table, 4 * n * TABLE)  # the tests' NaN bits: a slot the pack reads unwritten shows
+        buffers.poison(queue, triangles, 4 * n * TRIANGLES)
         built = buffers.launch(
             program["build_clusters"],
             queue,
