@@ -74,11 +74,6 @@ BOX_SAMPLE = 65536
 gives a valid order, points outside it are clamped to its faces."""
 
 
-def sorted_morton_keys(queue: cl.CommandQueue, positions: np.ndarray) -> np.ndarray:
-    """enqueue_morton_keys, waited for."""
-    return enqueue_morton_keys(queue, positions)()
-
-
 def enqueue_morton_keys(queue: cl.CommandQueue, positions: np.ndarray):
     """Enqueue the Morton keys of ``positions``; returns a function that
     waits for them and returns them sorted (the device may run other
@@ -138,7 +133,7 @@ def _corner_slots(queue: cl.CommandQueue, topology: Topology) -> topology_build.
 
 
 def _sequence(queue: cl.CommandQueue, program, keys: np.ndarray, degrees: cl.Buffer, wait_for):
-    """The vertices in the order of ``keys`` (sorted_morton_keys): host
+    """The vertices in the order of ``keys`` (enqueue_morton_keys, sorted): host
     ``sequence`` ((V,) int32, internal ids) and ``entry_offsets`` ((V + 1,)
     int32, where each sequence index's CSR row starts), the same two on the
     device, and there each vertex's (sequence index, row start) (kernels

@@ -46,6 +46,45 @@ def exclusive_scan(counts: np.ndarray) -> np.ndarray:
     return offsets
 
 
+def _stream_counts(
+    queue: cl.CommandQueue,
+    program: dict[str, cl.Kernel],
+    topology: Topology,
+    faces: cl.Buffer,
+    degrees: cl.Buffer,
+    ranks: cl.Buffer | None = None,
+):
+    """The counting sort's first two passes, enqueued: each face stream's
+    corners at each vertex (count_corners, or with ``ranks`` count_ranks,
+    which also ranks them), then stream_bases (each stream's first slot at
+    each vertex, and ``degrees``).  Returns ``(counts, streams, chunk,
+    event)``; ``counts`` comes from buffers.spares ("corner_counts"): give
+    it back once its readers complete."""
+    context = queue.context
+    n_vertices, n_faces = topology.n_vertices, topology.n_faces
+    streams = stream_count(queue.device, n_vertices, 4)
+    chunk = -(-n_faces // streams)
+    counts = buffers.spares.take(context, "corner_counts", 4 * streams * n_vertices)
+    zeroed = cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, max(4 * streams * n_vertices, 4))
+    counted = buffers.launch(
+        program["count_corners" if ranks is None else "count_ranks"],
+        queue,
+        (streams,),
+        faces,
+        counts,
+        *(() if ranks is None else (ranks,)),
+        np.int32(n_faces),
+        np.int32(n_vertices),
+        np.int32(chunk),
+        local_size=(1,),
+        wait_for=[zeroed],
+    )
+    based = buffers.launch(
+        program["stream_bases"], queue, n_vertices, counts, degrees, np.int32(n_vertices), wait_for=[counted]
+    )
+    return counts, streams, chunk, based
+
+
 def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
     """Compute ``topology``'s CSR and corner row slots on the device and
     hand them to it (no-op if it already has them)."""
@@ -56,32 +95,8 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
         faces = buffers.constant(context, topology.internal_faces)
         n_vertices, n_faces = topology.n_vertices, topology.n_faces
         program = _program(queue, n_vertices)
-        streams = stream_count(queue.device, n_vertices, 4)
-        chunk = np.int32(-(-n_faces // streams))
-        counts = buffers.spares.take(context, "corner_counts", 4 * streams * n_vertices)
-        zeroed = cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, 4 * streams * n_vertices)
         degrees = _output(queue, np.empty(n_vertices, np.int32))
-        counted = buffers.launch(
-            program["count_corners"],
-            queue,
-            (streams,),
-            faces,
-            counts,
-            np.int32(n_faces),
-            np.int32(n_vertices),
-            chunk,
-            local_size=(1,),
-            wait_for=[zeroed],
-        )
-        based = buffers.launch(
-            program["stream_bases"],
-            queue,
-            n_vertices,
-            counts,
-            degrees.buffer,
-            np.int32(n_vertices),
-            wait_for=[counted],
-        )
+        counts, streams, chunk, based = _stream_counts(queue, program, topology, faces, degrees.buffer)
         offsets = exclusive_scan(degrees.fetch([based]))
         corners = _output(queue, np.empty(3 * n_faces, np.int32))
         corner_slots = _output(queue, np.empty(3 * n_faces, np.uint8))
@@ -96,7 +111,7 @@ def build_vertex_layout(queue: cl.CommandQueue, topology: Topology) -> None:
             corner_slots.buffer,
             np.int32(n_faces),
             np.int32(n_vertices),
-            chunk,
+            np.int32(chunk),
             local_size=(1,),
         )
         arrays = [output.fetch([scattered]) for output in (corners, corner_slots)]
@@ -126,31 +141,12 @@ def corner_slots(queue: cl.CommandQueue, topology: Topology) -> CornerSlots:
     context = queue.context
     n_vertices, n_faces = topology.n_vertices, topology.n_faces
     program = _program(queue, n_vertices)
-    streams = stream_count(queue.device, n_vertices, 4)
-    chunk = -(-n_faces // streams)
-    counts = buffers.spares.take(context, "corner_counts", 4 * streams * n_vertices)
-    zeroed = cl.enqueue_fill_buffer(queue, counts, np.int32(0), 0, max(4 * streams * n_vertices, 4))
     slots = buffers.spares.take(context, "corner_slots", 3 * n_faces)
     degrees = buffers.new_buffer(context, 4 * n_vertices)
     buffers.poison(queue, slots, 3 * n_faces)
     buffers.poison(queue, degrees, 4 * n_vertices)
     faces = buffers.constant(context, topology.internal_faces)
-    counted = buffers.launch(
-        program["count_ranks"],
-        queue,
-        (streams,),
-        faces,
-        counts,
-        slots,
-        np.int32(n_faces),
-        np.int32(n_vertices),
-        np.int32(chunk),
-        local_size=(1,),
-        wait_for=[zeroed],
-    )
-    done = buffers.launch(
-        program["stream_bases"], queue, n_vertices, counts, degrees, np.int32(n_vertices), wait_for=[counted]
-    )
+    counts, _, chunk, done = _stream_counts(queue, program, topology, faces, degrees, ranks=slots)
     first = 3 * min(chunk, n_faces)  # the first corner past stream 0
     if first < 3 * n_faces:
         done = buffers.launch(
