@@ -16,7 +16,14 @@
  *
  * Defines: CLN_WEIGHTING (clnormals.h); CLN_TABLE and CLN_TRIANGLES, the
  * limits the layout was built with; CLN_PACKED_POSITIONS (clnormals.h), the
- * layout of vertex_normals_rows' positions.
+ * layout of vertex_normals_rows' positions; CLN_LANES, the cluster kernels'
+ * form: 1 (GPUs) one triangle and one vertex per work-item at a time, 8
+ * (CPUs) eight of each in float8, and the next clusters' rows prefetched.
+ * A CPU device runs a work-group's work-items one after another, so its
+ * SIMD lanes and its memory parallelism come from within a work-item: at
+ * 2.22M vertices on PoCL 3.0 the float8 triangle terms took ~17% off the
+ * kernel, the prefetch ~15% more and the float8 vertex sums ~7%
+ * (docs/performance.md).  Both forms give the same bits.
  *
  * A vertex with no contributing face gets (0, 0, 0); every other vertex a
  * unit vector.
@@ -33,6 +40,12 @@
 
 #ifndef CLN_PACKED_POSITIONS
 #error "define CLN_PACKED_POSITIONS (1: packed float xyz, 0: float4)"
+#endif
+#if !defined(CLN_LANES) || (CLN_LANES != 1 && CLN_LANES != 8)
+#error "define CLN_LANES (1: one triangle and vertex per work-item at a time, 8: eight, CPUs)"
+#endif
+#if CLN_TRIANGLES % 8 != 0
+#error "CLN_TRIANGLES must be a multiple of 8 (the float8 terms are stored 8 at a time)"
 #endif
 
 #define CLN_CORNER_WEIGHTED (CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX)
@@ -123,6 +136,141 @@ CLN_INLINE void cln_add_term(float ux, float uy, float uz, float w, float *sx, f
 #endif
 }
 
+#if CLN_LANES == 8
+/* The float8 forms, lane for lane the scalar operations above (the same
+ * expressions, so the same contractions and the same bits).  Each lane's
+ * fma and sqrt are the scalar builtins, which LLVM joins into one vector
+ * instruction: PoCL 3.0 calls its vector fma and sqrt out of line, and
+ * any() too. */
+CLN_INLINE float8 cln_fma8(float8 a, float8 b, float8 c)
+{
+    return (float8)(CLN_FMA(a.s0, b.s0, c.s0), CLN_FMA(a.s1, b.s1, c.s1), CLN_FMA(a.s2, b.s2, c.s2),
+                    CLN_FMA(a.s3, b.s3, c.s3), CLN_FMA(a.s4, b.s4, c.s4), CLN_FMA(a.s5, b.s5, c.s5),
+                    CLN_FMA(a.s6, b.s6, c.s6), CLN_FMA(a.s7, b.s7, c.s7));
+}
+
+CLN_INLINE float8 cln_sqrt8(float8 a)
+{
+    return (float8)(CLN_SQRT(a.s0), CLN_SQRT(a.s1), CLN_SQRT(a.s2), CLN_SQRT(a.s3), CLN_SQRT(a.s4), CLN_SQRT(a.s5),
+                    CLN_SQRT(a.s6), CLN_SQRT(a.s7));
+}
+
+/* A private array's 8 floats as a float8 and back: PoCL 3.0 calls vload8
+ * and vstore8 on private memory out of line. */
+CLN_INLINE float8 cln_pack8(const float *a)
+{
+    return (float8)(a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]);
+}
+
+CLN_INLINE void cln_unpack8(float8 v, float *a)
+{
+    a[0] = v.s0, a[1] = v.s1, a[2] = v.s2, a[3] = v.s3, a[4] = v.s4, a[5] = v.s5, a[6] = v.s6, a[7] = v.s7;
+}
+
+CLN_INLINE bool cln_any8(int8 a)
+{
+    ulong4 bits = as_ulong4(a);
+    return (bits.s0 | bits.s1 | bits.s2 | bits.s3) != 0;
+}
+
+/* cln_diff_of_products, 8 lanes */
+CLN_INLINE float8 cln_diff_of_products8(float8 a, float8 b, float8 c, float8 d)
+{
+    float8 w = c * d;
+    float8 error = cln_fma8(c, d, -w);
+    return cln_fma8(a, b, -w) - error;
+}
+
+/* cln_guarded_cross of a = (ax, ay, az) and b, 8 lanes: the plain product,
+ * and where a lane is a sliver (rare) every lane again through the scalar
+ * form, which reaches the same plain product and the same test. */
+CLN_INLINE void cln_guarded_cross8(float8 ax, float8 ay, float8 az, float8 bx, float8 by, float8 bz, float8 *cx,
+                                   float8 *cy, float8 *cz)
+{
+    *cx = cln_diff_of_products8(ay, bz, az, by);
+    *cy = cln_diff_of_products8(az, bx, ax, bz);
+    *cz = cln_diff_of_products8(ax, by, ay, bx);
+    int8 sliver = *cx * *cx + *cy * *cy + *cz * *cz <
+                  0.01f * (ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz);
+    if (cln_any8(sliver)) {
+        float a[3][8], b[3][8], c[3][8];
+        cln_unpack8(ax, a[0]), cln_unpack8(ay, a[1]), cln_unpack8(az, a[2]);
+        cln_unpack8(bx, b[0]), cln_unpack8(by, b[1]), cln_unpack8(bz, b[2]);
+        for (int k = 0; k < 8; ++k)
+            cln_guarded_cross((float3)(a[0][k], a[1][k], a[2][k]), (float3)(b[0][k], b[1][k], b[2][k]), &c[0][k],
+                              &c[1][k], &c[2][k]);
+        *cx = cln_pack8(c[0]), *cy = cln_pack8(c[1]), *cz = cln_pack8(c[2]);
+    }
+}
+
+/* cln_normalize, 8 lanes */
+CLN_INLINE void cln_normalize8(float8 *sx, float8 *sy, float8 *sz)
+{
+    float8 x = *sx, y = *sy, z = *sz;
+    float8 d = x * x + y * y + z * z;
+    float8 f = d < 1e-30f ? (float8)(0x1p100f) : (d > 1e30f ? (float8)(0x1p-100f) : (float8)(1.0f));
+    x *= f;
+    y *= f;
+    z *= f;
+    d = x * x + y * y + z * z;
+    float8 r = d > 0.0f ? 1.0f / cln_sqrt8(d) : (float8)(0.0f);
+    int8 finite = d <= FLT_MAX;
+    *sx = finite ? x * r : (float8)(0.0f);
+    *sy = finite ? y * r : (float8)(0.0f);
+    *sz = finite ? z * r : (float8)(0.0f);
+}
+
+#if !CLN_CORNER_WEIGHTED
+/* The terms u of triangles [t8, t8 + 8) of a cluster's n_triangles (those
+ * past it get garbage, never read) into ux, uy, uz: cln_triangle_terms
+ * for the area and uniform weightings, 8 lanes.  The angle and max
+ * weightings keep the scalar form: their arctangents and edge lengths have
+ * no float8 form here. */
+CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint *triangles, __local const float *px,
+                                    __local const float *py, __local const float *pz, __local float *ux,
+                                    __local float *uy, __local float *uz)
+{
+    int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7) + t8;
+    uint8 packed = lane < n_triangles ? vload8(0, triangles + t8) : (uint8)(0u); /* local id 0 past the end */
+    uint8 i0 = packed & 255u, i1 = (packed >> 8) & 255u, i2 = (packed >> 16) & 255u;
+#define CLN_GATHER8(a, i) (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7])
+    float8 x0 = CLN_GATHER8(px, i0), y0 = CLN_GATHER8(py, i0), z0 = CLN_GATHER8(pz, i0);
+    float8 ax = CLN_GATHER8(px, i1) - x0, ay = CLN_GATHER8(py, i1) - y0, az = CLN_GATHER8(pz, i1) - z0;
+    float8 bx = CLN_GATHER8(px, i2) - x0, by = CLN_GATHER8(py, i2) - y0, bz = CLN_GATHER8(pz, i2) - z0;
+#undef CLN_GATHER8
+    float8 cx, cy, cz;
+    cln_guarded_cross8(ax, ay, az, bx, by, bz, &cx, &cy, &cz);
+#if CLN_WEIGHTING == CLN_UNIFORM
+    float8 cc = cx * cx + cy * cy + cz * cz;
+    float8 inv_len_c = cc >= FLT_MIN ? 1.0f / cln_sqrt8(cc) : (float8)(0.0f);
+    cx *= inv_len_c;
+    cy *= inv_len_c;
+    cz *= inv_len_c;
+#endif
+    vstore8(cx, 0, ux + t8);
+    vstore8(cy, 0, uy + t8);
+    vstore8(cz, 0, uz + t8);
+}
+#endif
+
+/* Prefetch the rows cluster `ahead` reads (its table's positions) and, for
+ * writing, those it writes (its owned vertices' rows of `outputs`). */
+CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions, __global const float *outputs,
+                                     __global const int2 *ranges, __global const int *table_offsets,
+                                     __global const int *table)
+{
+    int l = get_local_id(0), group = get_local_size(0);
+    int start = table_offsets[ahead], n_table = table_offsets[ahead + 1] - start;
+    int n_owned = ranges[ahead].y - ranges[ahead].x;
+    for (int i = l; i < n_table; i += group) {
+        int g = table[start + i];
+        __builtin_prefetch(positions + 3 * g);
+        if (i < n_owned)
+            __builtin_prefetch(outputs + 3 * g, 1);
+    }
+}
+#endif /* CLN_LANES == 8 */
+
 /* The local arrays of a cluster's work-group: its table's positions, and
  * each triangle's term u and (angle, max) its three corner weights. */
 #define CLN_CLUSTER_LOCALS                                                               \
@@ -131,10 +279,12 @@ CLN_INLINE void cln_add_term(float ux, float uy, float uz, float w, float *sx, f
     __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1]
 
 /* The first two phases of a cluster's work-group: gather the table's
- * positions into local memory, then each triangle's terms (once).  Every
- * work-item of the group calls it (it holds the barriers).  Returns the
- * cluster's table start. */
-CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const int *table_offsets,
+ * positions into local memory (CLN_LANES 8: and prefetch those of the
+ * cluster two ahead, with the rows of `outputs` it writes), then each
+ * triangle's terms (once).  Every work-item of the group calls it (it holds
+ * the barriers).  Returns the cluster's table start. */
+CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const float *outputs,
+                                 __global const int2 *ranges, __global const int *table_offsets,
                                  __global const int *table, __global const int *triangle_offsets,
                                  __global const uint *triangles, __local float *px, __local float *py,
                                  __local float *pz, __local float *ux, __local float *uy, __local float *uz,
@@ -148,8 +298,18 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
         py[i] = positions[3 * g + 1];
         pz[i] = positions[3 * g + 2];
     }
+#if CLN_LANES == 8
+    /* two ahead: measured as fast as four, and faster than one */
+    cln_prefetch_cluster(cln_min(c + 2, (int)get_num_groups(0) - 1), positions, outputs, ranges, table_offsets, table);
+#endif
     barrier(CLK_LOCAL_MEM_FENCE);
     int triangle_start = triangle_offsets[c], n_triangles = triangle_offsets[c + 1] - triangle_start;
+#if CLN_LANES == 8 && !CLN_CORNER_WEIGHTED
+    /* one pass: the local size is >= CLN_TRIANGLES / 8 (a loop here measured
+     * ~6% slower over the kernel) */
+    if (8 * l < n_triangles)
+        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, px, py, pz, ux, uy, uz);
+#else
     for (int t = l; t < n_triangles; t += group) {
         uint packed = triangles[triangle_start + t];
         uint i0 = packed & 255u, i1 = (packed >> 8) & 255u, i2 = (packed >> 16) & 255u;
@@ -167,6 +327,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
         weights[3 * t + 2] = w.z;
 #endif
     }
+#endif
     barrier(CLK_LOCAL_MEM_FENCE);
     return table_start;
 }
@@ -188,9 +349,20 @@ CLN_INLINE void cln_cluster_sum(int begin, int end, __global const ushort *entri
     }
 }
 
+/* The raw sum of owned vertex i's terms (sequence index i). */
+CLN_INLINE float3 cln_vertex_sum(int i, __global const int *entry_offsets, __global const ushort *entries,
+                                 __local const float *ux, __local const float *uy, __local const float *uz,
+                                 __local const float *weights)
+{
+    float sx = 0.0f, sy = 0.0f, sz = 0.0f;
+    cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, &sx, &sy, &sz);
+    return (float3)(sx, sy, sz);
+}
+
 /* vertex_normals_clusters -- one work-group per cluster, one work-item per
- * owned vertex (local size >= the largest cluster's owned count; the layout
- * is cut to the group size the host runs).
+ * owned vertex, or per 8 of them and per 8 triangles with CLN_LANES 8
+ * (local size >= the largest cluster's owned count, the group size the
+ * layout was cut to; with CLN_LANES 8 also >= CLN_TRIANGLES / 8).
  * inputs   positions         (V * 3) float, caller order, packed
  *          ranges            (n_clusters,) int2, [start, end) of the owned
  *                            vertices in the sequence
@@ -198,7 +370,9 @@ CLN_INLINE void cln_cluster_sum(int begin, int end, __global const ushort *entri
  *          table             caller vertex ids: a cluster's owned vertices,
  *                            then its halo (<= CLN_TABLE per cluster)
  *          triangle_offsets  (n_clusters + 1,) int (<= CLN_TRIANGLES each)
- *          triangles         (uint) three 8-bit local corner ids
+ *          triangles         (uint) three 8-bit local corner ids, and 8
+ *                            more past the last cluster's (CLN_LANES 8
+ *                            reads up to 7 past a cluster's end)
  *          entry_offsets     (V + 1,) int, by sequence index
  *          entries           (ushort) t << 2 | k per corner of each owned vertex
  * outputs  normals           (V * 3) float, caller order: every owned vertex
@@ -211,16 +385,44 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
                                       __global float *normals)
 {
     CLN_CLUSTER_LOCALS;
-    int table_start = cln_cluster_terms(positions, table_offsets, table, triangle_offsets, triangles, px, py, pz, ux,
-                                        uy, uz, weights);
+    int table_start = cln_cluster_terms(positions, normals, ranges, table_offsets, table, triangle_offsets, triangles,
+                                        px, py, pz, ux, uy, uz, weights);
     int2 range = ranges[get_group_id(0)];
-    int l = get_local_id(0);
-    if (l < range.y - range.x) {
+    int l = get_local_id(0), n_owned = range.y - range.x;
+#if CLN_LANES == 8
+    /* owned vertices [v8, v8 + 8): eight independent sums in flight, one
+     * float8 normalization, then the stores by caller id */
+    int v8 = 8 * l;
+    if (v8 < n_owned) {
+        int count = cln_min(8, n_owned - v8), first = range.x + v8;
+        /* written out lane by lane: as a loop, LLVM kept the lanes in memory
+         * and the sums ran ~20% slower */
+#define CLN_LANE_SUM(j) \
+    (j < count ? cln_vertex_sum(first + j, entry_offsets, entries, ux, uy, uz, weights) : (float3)(0.0f))
+        float3 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
+        float3 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
+#undef CLN_LANE_SUM
+        float8 nx = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);
+        float8 ny = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);
+        float8 nz = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);
+        cln_normalize8(&nx, &ny, &nz);
+        float x[8], y[8], z[8];
+        cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);
+        for (int j = 0; j < count; ++j) {
+            int v = table[table_start + v8 + j];
+            normals[3 * v] = x[j];
+            normals[3 * v + 1] = y[j];
+            normals[3 * v + 2] = z[j];
+        }
+    }
+#else
+    if (l < n_owned) {
         int i = range.x + l;
         float sx = 0.0f, sy = 0.0f, sz = 0.0f;
         cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, &sx, &sy, &sz);
         cln_store_unit(sx, sy, sz, table[table_start + l], normals);
     }
+#endif
 }
 
 /* vertex_normals_listed -- the vertices no cluster takes (a 1-ring past a
@@ -386,8 +588,8 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
                                       const float half_threshold_squared)
 {
     CLN_CLUSTER_LOCALS;
-    int table_start = cln_cluster_terms(positions, table_offsets, table, triangle_offsets, triangles, px, py, pz, ux,
-                                        uy, uz, weights);
+    int table_start = cln_cluster_terms(positions, vertex_normals, ranges, table_offsets, table, triangle_offsets,
+                                        triangles, px, py, pz, ux, uy, uz, weights);
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0);
     if (l < range.y - range.x) {

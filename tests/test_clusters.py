@@ -304,3 +304,108 @@ def test_layout_built_through_copies_as_on_a_discrete_gpu(reorder, queue, monkey
     copied = clnormals.vertex_normals(vertices, topology, method="clusters", queue=queue)
     assert np.array_equal(shared, copied)
     assert_matches_reference(copied, vertices, faces, "area")
+
+
+def _mesh_with_slivers(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A noisy sphere with slivers hung on some of its edges (a new vertex a
+    hair off each edge's midpoint, or on its first end: zero area), faces
+    with a repeated index and isolated vertices: the cluster kernels' 8-lane
+    batches then hold slivers among ordinary faces, zero-area faces and
+    partial batches."""
+    vertices, faces = procedural_mesh(3000, seed=seed)
+    rng = np.random.default_rng(seed)
+    edges = faces[rng.choice(len(faces), 150, replace=False)][:, :2]
+    offsets = rng.choice([1e-5, 1e-7], (len(edges), 1)) * vertices[edges[:, 0]]
+    midpoints = vertices[edges].mean(axis=1) + offsets
+    midpoints[::7] = vertices[edges[::7, 0]]
+    tips = len(vertices) + np.arange(len(edges))
+    slivers = np.column_stack([edges, tips])
+    repeated = faces[:40].copy()
+    repeated[:, 2] = repeated[:, 0]
+    vertices = np.concatenate([vertices, midpoints, rng.standard_normal((5, 3))]).astype(np.float32)
+    return vertices, np.concatenate([faces, slivers, repeated])
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_the_cpu_and_the_gpu_form_of_the_cluster_kernels_give_the_same_bits(weighting, queue, monkeypatch):
+    """CLN_LANES 8 (what a CPU device runs: float8 terms and sums) and 1 (one
+    triangle and one vertex per work-item, what a GPU runs, built here on
+    the CPU) give the bits of the CSR rows kernel, for vertex normals and
+    both corner rules."""
+    vertices, faces = _mesh_with_slivers(seed=3)
+    assert clusters.lanes(queue.device) == 8  # the tests' PoCL device is a CPU
+
+    def results() -> list[np.ndarray]:
+        topology = clnormals.Topology(faces, len(vertices))
+        rows = clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)  # the first call
+        out = [rows, clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)]
+        assert constants_of(topology, queue.context).clusters() is not None
+        for rule in clnormals.RULES:
+            options = {"crease_angle": 30.0, "weighting": weighting, "rule": rule, "queue": queue}
+            out.append(clnormals.corner_normals(vertices, topology, **options))
+        return out
+
+    cpu = results()
+    assert np.array_equal(cpu[0], cpu[1])
+    monkeypatch.setattr(clusters, "lanes", lambda device: 1)
+    gpu = results()
+    for a, b in zip(cpu, gpu, strict=True):
+        assert np.array_equal(a, b)
+    assert_matches_reference(cpu[1], vertices, faces, weighting)
+
+
+def _device_normals(queue, topology, vertices: np.ndarray, weighting: str, method: str) -> np.ndarray:
+    """The kernels of ``method`` on ``vertices`` as they are (the public
+    calls rescale positions first; device frames are not rescaled)."""
+    from clnormals.backends.opencl import vertex_normals as opencl_vertex_normals
+    from clnormals.backends.opencl.device_topology import shared_workspace
+
+    workspace = shared_workspace(topology, queue.context)
+    if method == "clusters":
+        constants_of(topology, queue.context).build_clusters(queue, vertices, weighting)
+    flags = cl.mem_flags
+    positions = cl.Buffer(queue.context, flags.READ_ONLY | flags.COPY_HOST_PTR, hostbuf=vertices)
+    normals = cl.Buffer(queue.context, flags.READ_WRITE, vertices.nbytes)
+    with workspace.lock:
+        events = opencl_vertex_normals.enqueue_vertex_normals(
+            queue, workspace, positions, normals, weighting=weighting, method=method
+        )
+        cl.wait_for_events(events)
+    result = np.empty_like(vertices)
+    cl.enqueue_copy(queue, result, normals)
+    return result
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_both_forms_normalize_sums_of_any_scale_alike(weighting, queue, monkeypatch):
+    """The float8 normalization (CLN_LANES 8) rescales tiny and huge sums as
+    the scalar one does: the rows kernel's bits at every scale of positions
+    the kernels are given, from sums that underflow |s|^2 to those that
+    overflow it."""
+    base, faces = procedural_mesh(300, seed=4)
+    topology = clnormals.Topology(faces, len(base))
+    # the kernels' own range: |c|^2 (or the area sum's |s|^2) under- or
+    # overflows outside it, which is why the public calls rescale first
+    scales = (1e-40, 1e-22, 1e-17, 1e-8, 1.0, 1e8, 1e18)
+    frames = [(base.astype(np.float64) * scale).astype(np.float32) for scale in scales]
+    scales += ("non-finite",)  # sums with a NaN or an Inf: zero rows
+    frames.append(base.copy())
+    frames[-1][[0, 5, 9]] = [[np.nan, 0, 0], [np.inf, 0, 0], [3e38, 3e38, 3e38]]
+    pairs = zip(scales, frames, strict=True)
+    rows = {scale: _device_normals(queue, topology, frame, weighting, "rows") for scale, frame in pairs}
+    for scale in (1e-17, 1.0, 1e18) if weighting == "area" else (1e-8, 1.0, 1e8):
+        assert np.count_nonzero(rows[scale]) > 0.9 * rows[scale].size, scale
+    # a fan of 8 faces whose finite area terms (~2.3e38 each) sum to Inf at its centre
+    angles = np.linspace(0, 2 * np.pi, 9)[:-1]
+    fan_frame = np.concatenate([[[0, 0, 0]], 1.8e19 * np.column_stack([np.cos(angles), np.sin(angles), 0 * angles])])
+    fan_frame = fan_frame.astype(np.float32)
+    fan = clnormals.Topology([[0, 1 + i, 1 + (i + 1) % 8] for i in range(8)], 9)
+    fan_rows = _device_normals(queue, fan, fan_frame, weighting, "rows")
+    if weighting == "area":
+        assert np.array_equal(fan_rows[0], [0, 0, 0])  # an Inf sum gives a zero row
+    for lanes in (8, 1):
+        monkeypatch.setattr(clusters, "lanes", lambda device, lanes=lanes: lanes)
+        for scale, frame in zip(scales, frames, strict=True):
+            expected = rows[scale]
+            assert np.array_equal(_device_normals(queue, topology, frame, weighting, "clusters"), expected), scale
+        assert np.array_equal(_device_normals(queue, fan, fan_frame, weighting, "clusters"), fan_rows)

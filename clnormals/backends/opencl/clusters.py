@@ -43,6 +43,16 @@ HASH = 512
 GROUP = 128
 """Preferred owned vertices per cluster (the work-group size); measured
 against 64 in ../shared/notes/clusters-prototype.md."""
+TRIANGLE_PAD = 8
+"""Entries past the last cluster's triangles: the CPU form of the kernels
+reads 8 at a time (CLN_LANES)."""
+
+
+def lanes(device: cl.Device) -> int:
+    """The cluster kernels' form for ``device`` (CLN_LANES): 8, each
+    work-item taking eight triangles and eight vertices in float8, on a CPU
+    (which runs a group's work-items one after another); 1 elsewhere."""
+    return 8 if device.type & cl.device_type.CPU else 1
 
 
 @dataclass
@@ -93,7 +103,7 @@ def enqueue_morton_keys(queue: cl.CommandQueue, positions: np.ndarray):
     sample = np.ascontiguousarray(positions[:: max(1, n // BOX_SAMPLE)].T)  # rows reduce ~50x faster than columns
     low, high = sample.min(axis=1).astype(np.float64), sample.max(axis=1).astype(np.float64)
     extent = float((high - low).max())
-    scale = 1023.0 / extent if extent > 0 else 0.0
+    scale = min(1023.0 / extent, 1e38) if extent > 0 else 0.0  # a float32 even for a tiny box (device frames)
     program = _build_program(queue.context)
     keys = _output(queue, np.empty(n, np.uint64))
     packed = np.ascontiguousarray(positions, np.float32)
@@ -322,9 +332,9 @@ def _pack(queue: cl.CommandQueue, program: dict[str, cl.Kernel], topology: Topol
     context = queue.context
     n_table, n_triangles = int(table_offsets[-1]), int(triangle_offsets[-1])
     table = buffers.new_buffer(context, 4 * n_table)
-    triangles = buffers.new_buffer(context, 4 * n_triangles)
+    triangles = buffers.new_buffer(context, 4 * (n_triangles + TRIANGLE_PAD))
     buffers.poison(queue, table, 4 * n_table)
-    buffers.poison(queue, triangles, 4 * n_triangles)
+    buffers.poison(queue, triangles, 4 * (n_triangles + TRIANGLE_PAD))
     # read only when reordered (an identity order is a 4 B/vertex array to make and read)
     order = buffers.constant(context, topology.order if topology.is_reordered else np.zeros(1, np.int32))
     moved, events, kept = 0, [], []  # kept: the moves' host arrays, until the kernels are done
@@ -403,6 +413,7 @@ def _program(
         CLN_TABLE=TABLE,
         CLN_TRIANGLES=TRIANGLES,
         CLN_PACKED_POSITIONS=int(packed_positions),
+        CLN_LANES=lanes(context.devices[0]),
         **defines,
     )
 
@@ -422,7 +433,10 @@ def group_size(context: cl.Context, weighting: str) -> int:
     """Owned vertices per cluster on ``context``'s device: GROUP, or the
     largest power of two the kernel and device allow below it."""
     kernel = _program(context, weighting)["vertex_normals_clusters"]
-    return buffers.fitting_local_size(kernel, context.devices[0], GROUP)
+    size = buffers.fitting_local_size(kernel, context.devices[0], GROUP)
+    if lanes(context.devices[0]) == 8 and 8 * size < TRIANGLES:  # the CPU form takes a group's terms in one pass
+        raise RuntimeError(f"the cluster kernels need {TRIANGLES // 8}+ work-items a group on a CPU; found {size}")
+    return size
 
 
 def enqueue_vertex_normals(
