@@ -359,6 +359,24 @@ CLN_INLINE float3 cln_vertex_sum(int i, __global const int *entry_offsets, __glo
     return (float3)(sx, sy, sz);
 }
 
+#if CLN_LANES == 8
+/* (xs, ys, zs) = the raw sums of owned vertices [first, first + count) (count
+ * <= 8), lane j vertex first + j, 0 past count; reads first, count,
+ * entry_offsets, entries, ux, uy, uz and weights where it is used.  A
+ * macro, written out lane by lane: as a loop (or a function filling an
+ * array) LLVM kept the lanes in memory and the sums ran ~20% slower. */
+#define CLN_LANE_SUM(j) \
+    ((j) < count ? cln_vertex_sum(first + (j), entry_offsets, entries, ux, uy, uz, weights) : (float3)(0.0f))
+#define CLN_EIGHT_SUMS(xs, ys, zs)                                                                  \
+    do {                                                                                          \
+        float3 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3); \
+        float3 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7); \
+        xs = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);                            \
+        ys = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);                            \
+        zs = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);                            \
+    } while (0)
+#endif
+
 /* vertex_normals_clusters -- one work-group per cluster, one work-item per
  * owned vertex, or per 8 of them and per 8 triangles with CLN_LANES 8
  * (local size >= the largest cluster's owned count, the group size the
@@ -395,16 +413,8 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
     int v8 = 8 * l;
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
-        /* written out lane by lane: as a loop, LLVM kept the lanes in memory
-         * and the sums ran ~20% slower */
-#define CLN_LANE_SUM(j) \
-    (j < count ? cln_vertex_sum(first + j, entry_offsets, entries, ux, uy, uz, weights) : (float3)(0.0f))
-        float3 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
-        float3 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
-#undef CLN_LANE_SUM
-        float8 nx = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);
-        float8 ny = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);
-        float8 nz = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);
+        float8 nx, ny, nz;
+        CLN_EIGHT_SUMS(nx, ny, nz);
         cln_normalize8(&nx, &ny, &nz);
         float x[8], y[8], z[8];
         cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);
@@ -534,9 +544,11 @@ __kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *c
 #define CLN_LOOP 2
 #if CLN_FAN
 #define CLN_LINKS_PARAMETER __global const int *slot_links,
+#define CLN_LINKS_ARGUMENT slot_links,
 #define CLN_LINKS_CONNECTED(v) ((slot_links[v] >> 15) & 1)
 #else
 #define CLN_LINKS_PARAMETER
+#define CLN_LINKS_ARGUMENT
 #define CLN_LINKS_CONNECTED(v) 1
 #endif
 
@@ -569,6 +581,23 @@ CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uch
     vertex_normals[3 * v + 2] = mz;
 }
 
+/* Stage 1's outputs for owned vertex i (sequence index; caller id v) with
+ * smooth normal m: its kind (CLN_ONE_NORMAL when each of its at most
+ * CLN_SLOTS faces keeps it on m) and m. */
+CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets, __global const ushort *entries,
+                                 __local const float *ux, __local const float *uy, __local const float *uz,
+                                 CLN_LINKS_PARAMETER __global uchar *kinds, __global float *vertex_normals, float mx,
+                                 float my, float mz, float half_threshold_squared)
+{
+    int begin = entry_offsets[i], end = entry_offsets[i + 1];
+    bool one = end - begin <= CLN_SLOTS; /* past it: the loop kernel, untested */
+    for (int e = begin; one && e < end; ++e) {
+        uint t = entries[e] >> 2;
+        one = cln_keeps_smooth(ux[t], uy[t], uz[t], mx, my, mz, half_threshold_squared);
+    }
+    cln_store_corner_stage(v, end - begin, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
+}
+
 /* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
  * layout, for a Topology without internal reordering (caller ids are
  * internal ids): m = vertex_normals_clusters' normal (the same bits), and
@@ -591,21 +620,33 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
     int table_start = cln_cluster_terms(positions, vertex_normals, ranges, table_offsets, table, triangle_offsets,
                                         triangles, px, py, pz, ux, uy, uz, weights);
     int2 range = ranges[get_group_id(0)];
-    int l = get_local_id(0);
-    if (l < range.y - range.x) {
-        int i = range.x + l;
-        int begin = entry_offsets[i], end = entry_offsets[i + 1];
-        float mx = 0.0f, my = 0.0f, mz = 0.0f;
-        cln_cluster_sum(begin, end, entries, ux, uy, uz, weights, &mx, &my, &mz);
-        cln_normalize(&mx, &my, &mz);
-        bool one = end - begin <= CLN_SLOTS; /* past it: the loop kernel, untested */
-        for (int e = begin; one && e < end; ++e) {
-            uint t = entries[e] >> 2;
-            one = cln_keeps_smooth(ux[t], uy[t], uz[t], mx, my, mz, half_threshold_squared);
+    int l = get_local_id(0), n_owned = range.y - range.x;
+#if CLN_LANES == 8
+    /* vertex_normals_clusters' m, eight at a time, then each vertex's test */
+    int v8 = 8 * l;
+    if (v8 < n_owned) {
+        int count = cln_min(8, n_owned - v8), first = range.x + v8;
+        float8 nx, ny, nz;
+        CLN_EIGHT_SUMS(nx, ny, nz);
+        cln_normalize8(&nx, &ny, &nz);
+        float x[8], y[8], z[8];
+        cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);
+        for (int j = 0; j < count; ++j) {
+            int v = table[table_start + v8 + j];
+            cln_corner_stage(first + j, v, entry_offsets, entries, ux, uy, uz, CLN_LINKS_ARGUMENT kinds,
+                             vertex_normals, x[j], y[j], z[j], half_threshold_squared);
         }
-        int v = table[table_start + l];
-        cln_store_corner_stage(v, end - begin, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
     }
+#else
+    if (l < n_owned) {
+        int i = range.x + l;
+        float mx = 0.0f, my = 0.0f, mz = 0.0f;
+        cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, &mx, &my, &mz);
+        cln_normalize(&mx, &my, &mz);
+        cln_corner_stage(i, table[table_start + l], entry_offsets, entries, ux, uy, uz, CLN_LINKS_ARGUMENT kinds,
+                         vertex_normals, mx, my, mz, half_threshold_squared);
+    }
+#endif
 }
 
 /* corner_normals_rows -- the same outputs from the CSR alone (a Topology's
