@@ -220,38 +220,78 @@ CLN_INLINE void cln_normalize8(float8 *sx, float8 *sy, float8 *sz)
     *sz = finite ? z * r : (float8)(0.0f);
 }
 
-#if !CLN_CORNER_WEIGHTED
-/* The terms u of triangles [t8, t8 + 8) of a cluster's n_triangles (those
- * past it get garbage, never read) into ux, uy, uz: cln_triangle_terms
- * for the area and uniform weightings, 8 lanes.  The angle and max
- * weightings keep the scalar form: their arctangents and edge lengths have
- * no float8 form here. */
+#if CLN_WEIGHTING == CLN_ANGLE
+/* cln_atan2_nonneg3, 8 lanes (the same operations, so the same bits) */
+CLN_INLINE float8 cln_atan2_nonneg8(float8 y, float8 x)
+{
+    float8 ax = as_float8(as_int8(x) & 0x7FFFFFFF); /* |x| */
+    int8 steep = y > ax;
+    float8 hi = steep ? y : ax, lo = steep ? ax : y;
+    float8 t = hi > 0.0f ? lo / hi : (float8)(0.0f);
+    int8 above_pi8 = t > 0.41421356f;
+    float8 u = above_pi8 ? (lo - hi) / (lo + hi) : t;
+    float8 z = u * u;
+    float8 r = (((8.05374449538e-2f * z - 1.38776856032e-1f) * z + 1.99777106478e-1f) * z - 3.33329491539e-1f) * z * u
+               + u;
+    r += above_pi8 ? (float8)(0.78539816f) : (float8)(0.0f);
+    r = steep ? 1.57079633f - r : r;
+    return x < 0.0f ? 3.14159265f - r : r;
+}
+#endif
+
+/* The terms of triangles [t8, t8 + 8) of a cluster's n_triangles (those
+ * past it get garbage, never read): cln_triangle_terms, 8 lanes, u into
+ * ux, uy, uz and (angle, max) the corner weights into weights. */
 CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint *triangles, __local const float *px,
                                     __local const float *py, __local const float *pz, __local float *ux,
-                                    __local float *uy, __local float *uz)
+                                    __local float *uy, __local float *uz, __local float *weights)
 {
     int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7) + t8;
     uint8 packed = lane < n_triangles ? vload8(0, triangles + t8) : (uint8)(0u); /* local id 0 past the end */
     uint8 i0 = packed & 255u, i1 = (packed >> 8) & 255u, i2 = (packed >> 16) & 255u;
 #define CLN_GATHER8(a, i) (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7])
     float8 x0 = CLN_GATHER8(px, i0), y0 = CLN_GATHER8(py, i0), z0 = CLN_GATHER8(pz, i0);
-    float8 ax = CLN_GATHER8(px, i1) - x0, ay = CLN_GATHER8(py, i1) - y0, az = CLN_GATHER8(pz, i1) - z0;
-    float8 bx = CLN_GATHER8(px, i2) - x0, by = CLN_GATHER8(py, i2) - y0, bz = CLN_GATHER8(pz, i2) - z0;
+    float8 x1 = CLN_GATHER8(px, i1), y1 = CLN_GATHER8(py, i1), z1 = CLN_GATHER8(pz, i1);
+    float8 x2 = CLN_GATHER8(px, i2), y2 = CLN_GATHER8(py, i2), z2 = CLN_GATHER8(pz, i2);
 #undef CLN_GATHER8
+    float8 ax = x1 - x0, ay = y1 - y0, az = z1 - z0; /* p1 - p0 */
+    float8 bx = x2 - x0, by = y2 - y0, bz = z2 - z0; /* p2 - p0 */
     float8 cx, cy, cz;
     cln_guarded_cross8(ax, ay, az, bx, by, bz, &cx, &cy, &cz);
-#if CLN_WEIGHTING == CLN_UNIFORM
+#if CLN_WEIGHTING != CLN_AREA
     float8 cc = cx * cx + cy * cy + cz * cz;
     float8 inv_len_c = cc >= FLT_MIN ? 1.0f / cln_sqrt8(cc) : (float8)(0.0f);
     cx *= inv_len_c;
     cy *= inv_len_c;
     cz *= inv_len_c;
 #endif
+#if CLN_CORNER_WEIGHTED
+    float8 len_c = cc * inv_len_c;
+    /* corner k's edges: e01 = a, e12, e20 (each from the points, as the
+     * scalar form takes them) */
+    float8 e12x = x2 - x1, e12y = y2 - y1, e12z = z2 - z1, e20x = x0 - x2, e20y = y0 - y2, e20z = z0 - z2;
+    float8 w0, w1, w2;
+#if CLN_WEIGHTING == CLN_ANGLE
+    w0 = cln_atan2_nonneg8(len_c, -(ax * e20x + ay * e20y + az * e20z));
+    w1 = cln_atan2_nonneg8(len_c, -(e12x * ax + e12y * ay + e12z * az));
+    w2 = cln_atan2_nonneg8(len_c, -(e20x * e12x + e20y * e12y + e20z * e12z));
+#else /* CLN_MAX: cln_face_corner_weights */
+    float8 l01 = cln_sqrt8(ax * ax + ay * ay + az * az), l12 = cln_sqrt8(e12x * e12x + e12y * e12y + e12z * e12z),
+           l20 = cln_sqrt8(e20x * e20x + e20y * e20y + e20z * e20z);
+    float8 ab0 = l01 * l20, ab1 = l12 * l01, ab2 = l20 * l12;
+    w0 = ab0 > 1e-30f ? (len_c / ab0) / ab0 : (float8)(0.0f);
+    w1 = ab1 > 1e-30f ? (len_c / ab1) / ab1 : (float8)(0.0f);
+    w2 = ab2 > 1e-30f ? (len_c / ab2) / ab2 : (float8)(0.0f);
+#endif
+    int8 counts = inv_len_c > 0.0f; /* a zero-area face's corners weigh 0 */
+    vstore8(counts ? w0 : (float8)(0.0f), 0, weights + t8);
+    vstore8(counts ? w1 : (float8)(0.0f), 0, weights + CLN_TRIANGLES + t8);
+    vstore8(counts ? w2 : (float8)(0.0f), 0, weights + 2 * CLN_TRIANGLES + t8);
+#endif
     vstore8(cx, 0, ux + t8);
     vstore8(cy, 0, uy + t8);
     vstore8(cz, 0, uz + t8);
 }
-#endif
 
 /* Prefetch the rows cluster `ahead` reads (its table's positions) and, for
  * writing, those it writes (its owned vertices' rows of `outputs`). */
@@ -272,7 +312,8 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
 #endif /* CLN_LANES == 8 */
 
 /* The local arrays of a cluster's work-group: its table's positions, and
- * each triangle's term u and (angle, max) its three corner weights. */
+ * each triangle's term u and (angle, max) its three corner weights, corner
+ * k's at weights[k * CLN_TRIANGLES + t]. */
 #define CLN_CLUSTER_LOCALS                                                               \
     __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];                          \
     __local float ux[CLN_TRIANGLES], uy[CLN_TRIANGLES], uz[CLN_TRIANGLES];              \
@@ -304,11 +345,11 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
 #endif
     barrier(CLK_LOCAL_MEM_FENCE);
     int triangle_start = triangle_offsets[c], n_triangles = triangle_offsets[c + 1] - triangle_start;
-#if CLN_LANES == 8 && !CLN_CORNER_WEIGHTED
+#if CLN_LANES == 8
     /* one pass: the local size is >= CLN_TRIANGLES / 8 (a loop here measured
      * ~6% slower over the kernel) */
     if (8 * l < n_triangles)
-        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, px, py, pz, ux, uy, uz);
+        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, px, py, pz, ux, uy, uz, weights);
 #else
     for (int t = l; t < n_triangles; t += group) {
         uint packed = triangles[triangle_start + t];
@@ -322,9 +363,9 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
         uy[t] = y;
         uz[t] = z;
 #if CLN_CORNER_WEIGHTED
-        weights[3 * t] = w.x;
-        weights[3 * t + 1] = w.y;
-        weights[3 * t + 2] = w.z;
+        weights[t] = w.x;
+        weights[CLN_TRIANGLES + t] = w.y;
+        weights[2 * CLN_TRIANGLES + t] = w.z;
 #endif
     }
 #endif
@@ -341,7 +382,7 @@ CLN_INLINE void cln_cluster_sum(int begin, int end, __global const ushort *entri
         uint entry = entries[e];
         uint t = entry >> 2;
 #if CLN_CORNER_WEIGHTED
-        float w = weights[3 * t + (entry & 3u)];
+        float w = weights[(entry & 3u) * CLN_TRIANGLES + t];
 #else
         float w = 1.0f;
 #endif
