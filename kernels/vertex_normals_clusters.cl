@@ -401,21 +401,26 @@ CLN_INLINE float3 cln_vertex_sum(int i, __global const int *entry_offsets, __glo
 }
 
 #if CLN_LANES == 8
-/* (xs, ys, zs) = the raw sums of owned vertices [first, first + count) (count
- * <= 8), lane j vertex first + j, 0 past count; reads first, count,
- * entry_offsets, entries, ux, uy, uz and weights where it is used.  A
- * macro, written out lane by lane: as a loop (or a function filling an
- * array) LLVM kept the lanes in memory and the sums ran ~20% slower. */
+/* The smooth normals of owned vertices [first, first + count) (count <= 8)
+ * into x, y, z[0 .. 8) (lane j: vertex first + j; past count: 0): their
+ * eight sums side by side, then one float8 normalization.  The sums are
+ * written out lane by lane: as a loop LLVM kept the lanes in memory and
+ * they ran ~20% slower. */
+CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entry_offsets,
+                                  __global const ushort *entries, __local const float *ux, __local const float *uy,
+                                  __local const float *uz, __local const float *weights, float *x, float *y, float *z)
+{
 #define CLN_LANE_SUM(j) \
     ((j) < count ? cln_vertex_sum(first + (j), entry_offsets, entries, ux, uy, uz, weights) : (float3)(0.0f))
-#define CLN_EIGHT_SUMS(xs, ys, zs)                                                                  \
-    do {                                                                                          \
-        float3 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3); \
-        float3 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7); \
-        xs = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);                            \
-        ys = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);                            \
-        zs = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);                            \
-    } while (0)
+    float3 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
+    float3 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
+#undef CLN_LANE_SUM
+    float8 nx = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);
+    float8 ny = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);
+    float8 nz = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);
+    cln_normalize8(&nx, &ny, &nz);
+    cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);
+}
 #endif
 
 /* vertex_normals_clusters -- one work-group per cluster, one work-item per
@@ -454,11 +459,8 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
     int v8 = 8 * l;
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
-        float8 nx, ny, nz;
-        CLN_EIGHT_SUMS(nx, ny, nz);
-        cln_normalize8(&nx, &ny, &nz);
         float x[8], y[8], z[8];
-        cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);
+        cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, x, y, z);
         for (int j = 0; j < count; ++j) {
             int v = table[table_start + v8 + j];
             normals[3 * v] = x[j];
@@ -667,11 +669,8 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
     int v8 = 8 * l;
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
-        float8 nx, ny, nz;
-        CLN_EIGHT_SUMS(nx, ny, nz);
-        cln_normalize8(&nx, &ny, &nz);
         float x[8], y[8], z[8];
-        cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);
+        cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, x, y, z);
         for (int j = 0; j < count; ++j) {
             int v = table[table_start + v8 + j];
             cln_corner_stage(first + j, v, entry_offsets, entries, ux, uy, uz, CLN_LINKS_ARGUMENT kinds,
