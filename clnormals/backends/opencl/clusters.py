@@ -62,7 +62,8 @@ class ClusterLayout:
     ranges : (C, 2) int32, each cluster's owned [start, end) in the sequence
     table_offsets, triangle_offsets : (C + 1,) int32
     table : caller vertex ids, a cluster's owned vertices then its halo
-    triangles : uint32, three 8-bit local corner ids per triangle
+    triangles : uint32, three 8-bit local corner ids per triangle (and
+        TRIANGLE_PAD entries after the last, never used)
     entry_offsets : (V + 1,) int32 by sequence index; entries uint16
     listed* : the vertices no cluster takes, with their faces in caller ids
     """
