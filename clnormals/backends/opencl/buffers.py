@@ -110,6 +110,12 @@ def shares_host_memory(device: cl.Device) -> bool:
     return bool(device.host_unified_memory)
 
 
+def is_cpu(device: cl.Device) -> bool:
+    """Whether ``device`` is a CPU (PoCL): its work-groups run their
+    work-items one after another, on host threads."""
+    return bool(device.type & cl.device_type.CPU)
+
+
 def constant(context: cl.Context, array: np.ndarray) -> cl.Buffer:
     """A read-only device buffer of ``array``, which must never change
     afterwards (a Topology's frozen arrays, or a fresh array of the caller's).

@@ -52,7 +52,7 @@ def lanes(device: cl.Device) -> int:
     """The cluster kernels' form for ``device`` (CLN_LANES): 8, each
     work-item taking eight triangles and eight vertices in float8, on a CPU
     (which runs a group's work-items one after another); 1 elsewhere."""
-    return 8 if device.type & cl.device_type.CPU else 1
+    return 8 if buffers.is_cpu(device) else 1
 
 
 @dataclass

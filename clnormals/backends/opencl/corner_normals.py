@@ -38,7 +38,7 @@ def _kernel(
         CLN_SLOTS=SLOTS,
         CLN_FAN=int(rule == "fan"),
         CLN_FACE_ORDER=int(faces_reordered),
-        CLN_PREFETCH=int(bool(context.devices[0].type & cl.device_type.CPU)),
+        CLN_PREFETCH=int(buffers.is_cpu(context.devices[0])),
     )[name]
 
 

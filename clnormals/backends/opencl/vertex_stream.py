@@ -44,7 +44,7 @@ def stream_count(device: cl.Device, n_vertices: int, bytes_per_vertex: int = 12)
 
     The count fixes the order of every sum, so it depends only on the device
     and V: the same input on the same device gives the same bits."""
-    if not (device.type & cl.device_type.CPU and buffers.shares_host_memory(device)):
+    if not (buffers.is_cpu(device) and buffers.shares_host_memory(device)):
         return 0
     by_memory = SCRATCH_BYTES // max(bytes_per_vertex * n_vertices, 1)
     return max(1, min(device.max_compute_units, MAX_STREAMS, by_memory))
