@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -60,7 +59,7 @@ def _median_ms(fn, reps: int) -> float:
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+    return 1e3 * float(np.median(times))
 
 
 def demo_mesh(around: int = 720, along: int = 240):
@@ -479,6 +478,47 @@ def main(argv=None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def run() -> None:
+    """The process entry (the ``clnormals`` script and ``python -m
+    clnormals``): ``main()``, then exit with its code.  Two settings of the
+    process, each measured on the command with one 35k-vertex file (~1.5 s):
+
+    - glibc keeps freed memory for reuse (``_keep_freed_memory``): ~30 ms.
+    - Before the interpreter's teardown, the garbage collector is told to
+      leave every object the run made alone (``gc.freeze``).  Teardown
+      otherwise walks the objects of every module imported (trimesh, scipy,
+      pyopencl): ~170-280 ms here, against ~40 ms frozen.  Files are closed
+      and atexit handlers run as before; only cyclic garbage left at exit is
+      not collected, and the process's memory goes back to the system anyway.
+
+    ``main()`` itself, called in-process, changes neither."""
+    import gc
+
+    _keep_freed_memory()
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
+def _keep_freed_memory() -> None:
+    """glibc only: serve allocations under 64 MiB from the heap and keep up to
+    512 MiB of freed heap for reuse, instead of one fresh ``mmap`` (page
+    faults) and ``munmap`` per large numpy temporary (``diagnose`` on the
+    bunny in a new process: ~44 ms, ~20 with this).  Peak memory is the same;
+    elsewhere (no glibc) nothing changes."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's malloc.h
+        libc.mallopt(m_trim_threshold, 512 << 20)
+        libc.mallopt(m_mmap_threshold, 64 << 20)
+    except (OSError, AttributeError):  # another C library
+        pass
+
+
 def _main_thread() -> bool:
     import threading
 
@@ -507,4 +547,4 @@ def _main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run()

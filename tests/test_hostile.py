@@ -6,6 +6,7 @@ left behind; a batch reports the file and goes on."""
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import resource
@@ -267,6 +268,20 @@ def test_preview_failures_give_one_line(tmp_path, capsys):
 
 def command(*args) -> list[str]:
     return [sys.executable, "-m", "clnormals", *map(str, args)]
+
+
+def test_the_command_as_a_process_writes_what_the_call_computes(tmp_path):
+    # the process entry (cli.run: main, then its process settings and exit code)
+    mesh = trimesh.creation.icosphere(3)
+    source = make(tmp_path, "sphere.obj", trimesh.exchange.obj.export_obj(mesh).encode())
+    result = subprocess.run(command(source, "-o", tmp_path / "x.obj"), capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith(f"{source}: {len(mesh.vertices):,} vertices"), result.stdout
+    written = read_obj(tmp_path / "x.obj")
+    loaded = meshio.load(source)
+    expected = clnormals.vertex_normals(loaded.vertices, loaded.faces)
+    np.testing.assert_array_equal(np.asarray(written.vertex_normals, np.float32), expected)
+    assert gc.get_freeze_count() == 0  # cli.main in this process (the other tests) froze nothing
 
 
 def test_a_full_disk_gives_one_line_and_leaves_nothing(tmp_path):
