@@ -29,6 +29,7 @@ def _info(_args) -> int:
 
     import clnormals
     from clnormals.backends import opencl
+    from clnormals.backends.opencl import context
 
     print(
         f"clnormals {clnormals.__version__}, numpy {np.__version__}, pyopencl {cl.VERSION_TEXT}, "
@@ -49,6 +50,7 @@ def _info(_args) -> int:
             f"{device.opencl_c_version.strip()}\n      platform: {device.platform.version.strip()}"
         )
     print(f"default device (*): {choice.reason}; $PYOPENCL_CTX overrides it, queue= overrides both")
+    print(f"PoCL worker threads: {context.pocl_affinity_reason}")
     return 0
 
 

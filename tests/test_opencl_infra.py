@@ -3,6 +3,9 @@ caches, build errors, poisoning, and the no-device error."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 from types import SimpleNamespace
 
 import numpy as np
@@ -243,3 +246,47 @@ def test_one_shot_scratch_is_reused_not_shared(queue):
     expected = clnormals.corner_normals(vertices, faces, crease_angle=30, backend="numpy")
     got = clnormals.corner_normals(vertices, faces, crease_angle=30, queue=queue)
     np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_pocl_affinity_is_set_only_when_unset_and_every_cpu_is_allowed():
+    every = set(range(4))
+    assert context.pocl_affinity_default({}, every, 4) == "1"
+    assert context.pocl_affinity_default({"POCL_AFFINITY": "0"}, every, 4) is None  # the caller's choice stays
+    assert context.pocl_affinity_default({"POCL_AFFINITY": "1"}, every, 4) is None
+    assert context.pocl_affinity_default({}, {2, 3}, 4) is None  # taskset: PoCL would pin outside the set
+    assert context.pocl_affinity_default({}, {0, 1}, 4) is None
+    assert context.pocl_affinity_default({}, None, 4) is None  # no sched_getaffinity (not Linux)
+    assert context.pocl_affinity_default({}, every, None) is None
+
+
+_THREAD_CPUS = """
+import os, numpy as np, clnormals
+vertices = np.random.default_rng(0).random((300, 3))
+faces = np.random.default_rng(1).integers(0, 300, (500, 3))
+clnormals.vertex_normals(vertices, faces)  # PoCL starts its worker threads
+for task in sorted(os.listdir("/proc/self/task")):
+    status = open(f"/proc/self/task/{task}/status").read().splitlines()
+    print(next(line.split()[1] for line in status if line.startswith("Cpus_allowed_list")))
+"""
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="reads thread affinities from Linux's /proc")
+@pytest.mark.parametrize("setting", [None, "0"])
+def test_pocl_worker_threads_are_pinned_unless_the_caller_says_not(queue, setting):
+    # a fresh process: PoCL reads POCL_AFFINITY when it starts its devices
+    cpus = os.cpu_count() or 1
+    if "Portable Computing Language" not in queue.device.platform.name or cpus < 2:
+        pytest.skip("PoCL's pthread device on two or more CPUs")
+    if os.sched_getaffinity(0) != set(range(cpus)):
+        pytest.skip("this process may not run on every CPU (clnormals then leaves PoCL's threads alone)")
+    environment = {key: value for key, value in os.environ.items() if key != "POCL_AFFINITY"}
+    if setting is not None:
+        environment["POCL_AFFINITY"] = setting
+    result = subprocess.run(
+        [sys.executable, "-c", _THREAD_CPUS], env=environment, capture_output=True, text=True, check=True
+    )
+    single = [cpus_of for cpus_of in result.stdout.split() if cpus_of.isdigit()]
+    if setting is None:  # PoCL's workers, each on a CPU of its own
+        assert len(single) >= 2 and len(set(single)) == len(single), result.stdout
+    else:
+        assert single == [], result.stdout

@@ -15,6 +15,51 @@ from dataclasses import dataclass
 import pyopencl as cl
 
 
+def pocl_affinity_default(environ, allowed_cpus: set[int] | None, cpu_count: int | None) -> str | None:
+    """The value clnormals gives ``POCL_AFFINITY`` (PoCL pins its i-th worker
+    thread to CPU i), or None to leave it alone.
+
+    "1" only when the caller has not set it and this process may run on
+    every CPU (``allowed_cpus``, from ``os.sched_getaffinity``, is all of
+    ``range(cpu_count)``): PoCL pins to CPUs by number, so under a narrower
+    set (``taskset``, a job scheduler) a worker could be moved outside it.
+
+    Why: unpinned, PoCL's workers wake onto whichever core is free; after
+    other work on the calling thread (the usual case: a simulation step
+    between two normal calls) both often started on one core, and a small
+    mesh's kernel took about twice its time (docs/performance.md: the bunny
+    ~2.0 against ~1.3 ms, kernel only; large meshes unchanged).
+    """
+    if "POCL_AFFINITY" in environ or allowed_cpus is None or not cpu_count:
+        return None
+    return "1" if allowed_cpus == set(range(cpu_count)) else None
+
+
+def _set_pocl_affinity_default() -> None:
+    """Apply ``pocl_affinity_default`` to this process's environment.  PoCL
+    reads it when it starts its devices (the first ``cl.get_platforms()``),
+    so this runs when clnormals' OpenCL backend is imported; a PoCL already
+    started in this process keeps its threads as they are."""
+    try:
+        allowed = os.sched_getaffinity(0)
+    except (AttributeError, OSError):  # not Linux
+        allowed = None
+    global pocl_affinity_reason
+    value = pocl_affinity_default(os.environ, allowed, os.cpu_count())
+    if value is not None:
+        os.environ["POCL_AFFINITY"] = value
+        pocl_affinity_reason = "POCL_AFFINITY=1, set by clnormals (POCL_AFFINITY=0 before the import turns it off)"
+    elif "POCL_AFFINITY" in os.environ:
+        pocl_affinity_reason = f"POCL_AFFINITY={os.environ['POCL_AFFINITY']!r}, as set by the caller"
+    else:
+        pocl_affinity_reason = "POCL_AFFINITY unset: this process may not run on every CPU"
+
+
+pocl_affinity_reason = ""
+"""What ``_set_pocl_affinity_default`` did, for ``clnormals info``."""
+_set_pocl_affinity_default()
+
+
 class NoDeviceError(RuntimeError):
     """No OpenCL platform or device could be found."""
 
