@@ -100,17 +100,20 @@ def diagnose(vertices, faces=None) -> Diagnosis:
     edge_keys = keys >> 1
     starts = np.flatnonzero(np.r_[True, edge_keys[1:] != edge_keys[:-1]]) if keys.size else np.zeros(0, np.int64)
     count = np.diff(np.r_[starts, keys.size])
-    keys &= 1
-    forward_count = np.add.reduceat(keys, starts) if keys.size else np.zeros(0, np.int64)
-    edges = np.stack(np.divmod(edge_keys[starts], n), axis=1).astype(np.int64)
-    two = count == 2
-    inconsistent = two & (forward_count != 1)
+    # a two-face edge is wound consistently when its half-edges run opposite
+    # ways: its two sorted keys differ in the direction bit; equal keys do not
+    two = np.flatnonzero(count == 2)
+    inconsistent = two[keys[starts[two]] == keys[starts[two] + 1]]
+
+    def edges(runs: np.ndarray) -> np.ndarray:  # only the few edges reported are decoded
+        return np.stack(np.divmod(edge_keys[starts[runs]], n), axis=1).astype(np.int64)
+
     return Diagnosis(
         n_vertices=len(vertices),
         n_faces=len(faces),
         degenerate_faces=degenerate,
         isolated_vertices=isolated,
-        boundary_edges=edges[count == 1],
-        non_manifold_edges=edges[count > 2],
-        inconsistent_edges=edges[inconsistent],
+        boundary_edges=edges(np.flatnonzero(count == 1)),
+        non_manifold_edges=edges(np.flatnonzero(count > 2)),
+        inconsistent_edges=edges(inconsistent),
     )
