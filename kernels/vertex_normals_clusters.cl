@@ -18,12 +18,14 @@
  * limits the layout was built with; CLN_PACKED_POSITIONS (clnormals.h), the
  * layout of vertex_normals_rows' positions; CLN_LANES, the cluster kernels'
  * form: 1 (GPUs) one triangle and one vertex per work-item at a time, 8
- * (CPUs) eight of each in float8, and the next clusters' rows prefetched.
+ * (CPUs) eight of each in float8, the next clusters' positions prefetched
+ * and the output rows written with streaming stores (CLN_STORE_ONCE).
  * A CPU device runs a work-group's work-items one after another, so its
  * SIMD lanes and its memory parallelism come from within a work-item: at
  * 2.22M vertices on PoCL 3.0 the float8 triangle terms took ~17% off the
- * kernel, the prefetch ~15% more and the float8 vertex sums ~7%
- * (docs/performance.md).  Both forms give the same bits.
+ * kernel, the prefetch ~15% more, the float8 vertex sums ~7% and the
+ * streaming stores ~4% (~13% with the vertices shuffled; docs/performance.md).
+ * Both forms give the same bits.
  *
  * A vertex with no contributing face gets (0, 0, 0); every other vertex a
  * unit vector.
@@ -36,6 +38,15 @@
 #endif
 #ifndef CLN_TRIANGLES
 #error "define CLN_TRIANGLES (the most triangles of a cluster)"
+#endif
+
+/* A row written once and read only after the kernel (by the host or the
+ * next kernel): on a CPU a streaming store, so that a core need not first
+ * read the cache line it overwrites; elsewhere a plain store. */
+#if CLN_LANES == 8 && defined(__clang__)
+#define CLN_STORE_ONCE(value, pointer) __builtin_nontemporal_store((value), (pointer))
+#else
+#define CLN_STORE_ONCE(value, pointer) (*(pointer) = (value))
 #endif
 
 #ifndef CLN_PACKED_POSITIONS
@@ -293,21 +304,16 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
     vstore8(cz, 0, uz + t8);
 }
 
-/* Prefetch the rows cluster `ahead` reads (its table's positions) and, for
- * writing, those it writes (its owned vertices' rows of `outputs`). */
-CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions, __global const float *outputs,
-                                     __global const int2 *ranges, __global const int *table_offsets,
+/* Prefetch the rows cluster `ahead` reads (its table's positions).  Its
+ * output rows are not: with streaming stores (CLN_STORE_ONCE) prefetching
+ * them for writing measured ~15% slower, without them it was a gain. */
+CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions, __global const int *table_offsets,
                                      __global const int *table)
 {
     int l = get_local_id(0), group = get_local_size(0);
     int start = table_offsets[ahead], n_table = table_offsets[ahead + 1] - start;
-    int n_owned = ranges[ahead].y - ranges[ahead].x;
-    for (int i = l; i < n_table; i += group) {
-        int g = table[start + i];
-        __builtin_prefetch(positions + 3 * g);
-        if (i < n_owned)
-            __builtin_prefetch(outputs + 3 * g, 1);
-    }
+    for (int i = l; i < n_table; i += group)
+        __builtin_prefetch(positions + 3 * table[start + i]);
 }
 #endif /* CLN_LANES == 8 */
 
@@ -321,11 +327,10 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
 
 /* The first two phases of a cluster's work-group: gather the table's
  * positions into local memory (CLN_LANES 8: and prefetch those of the
- * cluster two ahead, with the rows of `outputs` it writes), then each
+ * cluster two ahead), then each
  * triangle's terms (once).  Every work-item of the group calls it (it holds
  * the barriers).  Returns the cluster's table start. */
-CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const float *outputs,
-                                 __global const int2 *ranges, __global const int *table_offsets,
+CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const int2 *ranges, __global const int *table_offsets,
                                  __global const int *table, __global const int *triangle_offsets,
                                  __global const uint *triangles, __local float *px, __local float *py,
                                  __local float *pz, __local float *ux, __local float *uy, __local float *uz,
@@ -341,7 +346,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
     }
 #if CLN_LANES == 8
     /* two ahead: measured as fast as four, and faster than one */
-    cln_prefetch_cluster(cln_min(c + 2, (int)get_num_groups(0) - 1), positions, outputs, ranges, table_offsets, table);
+    cln_prefetch_cluster(cln_min(c + 2, (int)get_num_groups(0) - 1), positions, table_offsets, table);
 #endif
     barrier(CLK_LOCAL_MEM_FENCE);
     int triangle_start = triangle_offsets[c], n_triangles = triangle_offsets[c + 1] - triangle_start;
@@ -449,7 +454,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
                                       __global float *normals)
 {
     CLN_CLUSTER_LOCALS;
-    int table_start = cln_cluster_terms(positions, normals, ranges, table_offsets, table, triangle_offsets, triangles,
+    int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles,
                                         px, py, pz, ux, uy, uz, weights);
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
@@ -463,9 +468,9 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
         cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, x, y, z);
         for (int j = 0; j < count; ++j) {
             int v = table[table_start + v8 + j];
-            normals[3 * v] = x[j];
-            normals[3 * v + 1] = y[j];
-            normals[3 * v + 2] = z[j];
+            CLN_STORE_ONCE(x[j], normals + 3 * v);
+            CLN_STORE_ONCE(y[j], normals + 3 * v + 1);
+            CLN_STORE_ONCE(z[j], normals + 3 * v + 2);
         }
     }
 #else
@@ -619,9 +624,9 @@ CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uch
                                        float mx, float my, float mz)
 {
     kinds[v] = degree > CLN_SLOTS ? CLN_LOOP : one ? CLN_ONE_NORMAL : CLN_PER_SLOT;
-    vertex_normals[3 * v] = mx;
-    vertex_normals[3 * v + 1] = my;
-    vertex_normals[3 * v + 2] = mz;
+    CLN_STORE_ONCE(mx, vertex_normals + 3 * v);
+    CLN_STORE_ONCE(my, vertex_normals + 3 * v + 1);
+    CLN_STORE_ONCE(mz, vertex_normals + 3 * v + 2);
 }
 
 /* Stage 1's outputs for owned vertex i (sequence index; caller id v) with
@@ -660,7 +665,7 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
                                       const float half_threshold_squared)
 {
     CLN_CLUSTER_LOCALS;
-    int table_start = cln_cluster_terms(positions, vertex_normals, ranges, table_offsets, table, triangle_offsets,
+    int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets,
                                         triangles, px, py, pz, ux, uy, uz, weights);
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
