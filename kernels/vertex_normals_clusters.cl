@@ -327,11 +327,11 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
 
 /* The first two phases of a cluster's work-group: gather the table's
  * positions into local memory (CLN_LANES 8: and prefetch those of the
- * cluster two ahead), then each
- * triangle's terms (once).  Every work-item of the group calls it (it holds
+ * cluster two ahead), then each triangle's terms (once).  Every work-item of the group calls it (it holds
  * the barriers).  Returns the cluster's table start. */
-CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const int2 *ranges, __global const int *table_offsets,
-                                 __global const int *table, __global const int *triangle_offsets,
+CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const int2 *ranges,
+                                 __global const int *table_offsets, __global const int *table,
+                                 __global const int *triangle_offsets,
                                  __global const uint *triangles, __local float *px, __local float *py,
                                  __local float *pz, __local float *ux, __local float *uy, __local float *uz,
                                  __local float *weights)
