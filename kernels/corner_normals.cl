@@ -328,17 +328,9 @@ __kernel void corner_normals_scatter(__global const int *row_vertex,
     /* scalar loads and stores: vload3/vstore3 measured ~1.5x slower here */
     __global const float *source = kind == CLN_ONE_NORMAL ? vertex_normals : slot_normals;
     size_t row = kind == CLN_ONE_NORMAL ? (size_t)v : (size_t)row_slot[r] * n_vertices + v;
-#if CLN_PREFETCH && defined(__clang__)
-    /* CPUs: streaming stores (the output is written once, in order, and not
-     * read here): ~5-15% off corner normals at 2.22M vertices */
-    __builtin_nontemporal_store(source[3 * row], normals + 3 * r);
-    __builtin_nontemporal_store(source[3 * row + 1], normals + 3 * r + 1);
-    __builtin_nontemporal_store(source[3 * row + 2], normals + 3 * r + 2);
-#else
     normals[3 * r] = source[3 * row];
     normals[3 * r + 1] = source[3 * row + 1];
     normals[3 * r + 2] = source[3 * row + 2];
-#endif
 }
 
 /* ---- vertices with more than CLN_SLOTS corners: loops over the CSR ---- */

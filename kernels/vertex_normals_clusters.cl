@@ -19,7 +19,7 @@
  * layout of vertex_normals_rows' positions; CLN_LANES, the cluster kernels'
  * form: 1 (GPUs) one triangle and one vertex per work-item at a time, 8
  * (CPUs) eight of each in float8, the next clusters' positions prefetched
- * and the output rows written with streaming stores (CLN_STORE_ONCE).
+ * and the vertex normals written with streaming stores (CLN_STORE_ONCE).
  * A CPU device runs a work-group's work-items one after another, so its
  * SIMD lanes and its memory parallelism come from within a work-item: at
  * 2.22M vertices on PoCL 3.0 the float8 triangle terms took ~17% off the
@@ -40,13 +40,17 @@
 #error "define CLN_TRIANGLES (the most triangles of a cluster)"
 #endif
 
-/* A row written once and read only after the kernel (by the host or the
- * next kernel): on a CPU a streaming store, so that a core need not first
- * read the cache line it overwrites; elsewhere a plain store. */
-#if CLN_LANES == 8 && defined(__clang__)
-#define CLN_STORE_ONCE(value, pointer) __builtin_nontemporal_store((value), (pointer))
+/* vertex_normals_clusters' output rows, written once and read only after
+ * the kernel: in the CPU form streaming stores (clnormals.h), so that a core
+ * need not first read the cache line it overwrites, and the kernel ends with
+ * CLN_END_STORES(); elsewhere plain stores.  (Corner normals' stage 1 and
+ * scatter measured no faster with them once the stores were drained.) */
+#if CLN_LANES == 8 && CLN_CAN_STREAM
+#define CLN_STORE_ONCE(value, pointer) CLN_STREAM_STORE(value, pointer)
+#define CLN_END_STORES() CLN_DRAIN_STORES()
 #else
 #define CLN_STORE_ONCE(value, pointer) (*(pointer) = (value))
+#define CLN_END_STORES() ((void)0)
 #endif
 
 #ifndef CLN_PACKED_POSITIONS
@@ -481,6 +485,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
         cln_store_unit(sx, sy, sz, table[table_start + l], normals);
     }
 #endif
+    CLN_END_STORES();
 }
 
 /* vertex_normals_listed -- the vertices no cluster takes (a 1-ring past a
@@ -624,9 +629,9 @@ CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uch
                                        float mx, float my, float mz)
 {
     kinds[v] = degree > CLN_SLOTS ? CLN_LOOP : one ? CLN_ONE_NORMAL : CLN_PER_SLOT;
-    CLN_STORE_ONCE(mx, vertex_normals + 3 * v);
-    CLN_STORE_ONCE(my, vertex_normals + 3 * v + 1);
-    CLN_STORE_ONCE(mz, vertex_normals + 3 * v + 2);
+    vertex_normals[3 * v] = mx;
+    vertex_normals[3 * v + 1] = my;
+    vertex_normals[3 * v + 2] = mz;
 }
 
 /* Stage 1's outputs for owned vertex i (sequence index; caller id v) with
