@@ -19,27 +19,6 @@
 #define CLN_INLINE inline
 #endif
 
-/* Streaming stores, where the compiler is clang and the device x86 (the
- * CPU form of vertex_normals_clusters uses them for rows written once and
- * read only after the kernel): a store that does not first read the line
- * it fills.
- * They are weakly ordered, so a kernel using them ends with
- * CLN_DRAIN_STORES(), reached by every work-item of the group (it holds a
- * barrier): once the group's stores are done one sfence makes them visible
- * before the kernel completes. */
-#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
-#define CLN_CAN_STREAM 1
-#define CLN_STREAM_STORE(value, pointer) __builtin_nontemporal_store((value), (pointer))
-#define CLN_DRAIN_STORES()                                                                                             \
-    do {                                                                                                               \
-        barrier(CLK_GLOBAL_MEM_FENCE);                                                                                 \
-        if (get_local_id(0) == 0)                                                                                      \
-            __builtin_ia32_sfence();                                                                                   \
-    } while (0)
-#else
-#define CLN_CAN_STREAM 0
-#endif
-
 /* fma as the LLVM intrinsic where the compiler is clang (vectorizes on
  * PoCL 3.0, like CLN_SQRT below); OpenCL's fma elsewhere.  Both are exact
  * fused multiply-adds. */

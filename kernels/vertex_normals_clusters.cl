@@ -41,13 +41,21 @@
 #endif
 
 /* vertex_normals_clusters' output rows, written once and read only after
- * the kernel: in the CPU form streaming stores (clnormals.h), so that a core
- * need not first read the cache line it overwrites, and the kernel ends with
- * CLN_END_STORES(); elsewhere plain stores.  (Corner normals' stage 1 and
- * scatter measured no faster with them once the stores were drained.) */
-#if CLN_LANES == 8 && CLN_CAN_STREAM
-#define CLN_STORE_ONCE(value, pointer) CLN_STREAM_STORE(value, pointer)
-#define CLN_END_STORES() CLN_DRAIN_STORES()
+ * the kernel: in the CPU form (clang, x86) streaming stores, so that a core
+ * need not first read the cache line it overwrites; elsewhere plain stores.
+ * Streaming stores are weakly ordered, so the kernel ends with
+ * CLN_END_STORES(), reached by every work-item (it holds a barrier): once
+ * the group's stores are done, one sfence makes them visible before the
+ * kernel completes.  (Corner normals' stage 1 and scatter measured no
+ * faster with them once drained.) */
+#if CLN_LANES == 8 && defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+#define CLN_STORE_ONCE(value, pointer) __builtin_nontemporal_store((value), (pointer))
+#define CLN_END_STORES()                                                                                               \
+    do {                                                                                                               \
+        barrier(CLK_GLOBAL_MEM_FENCE);                                                                                 \
+        if (get_local_id(0) == 0)                                                                                      \
+            __builtin_ia32_sfence();                                                                                   \
+    } while (0)
 #else
 #define CLN_STORE_ONCE(value, pointer) (*(pointer) = (value))
 #define CLN_END_STORES() ((void)0)
