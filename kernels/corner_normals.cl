@@ -189,49 +189,68 @@ __kernel void corner_normals_fused(CLN_POSITIONS positions,
 #define CLN_IS_ZERO(s) (!(nx[s] != 0.0f || ny[s] != 0.0f || nz[s] != 0.0f))
 #define CLN_HAS(mask, s, t) (((mask) >> CLN_PAIR_BIT((s) < (t) ? (s) : (t), (s) < (t) ? (t) : (s))) & 1)
 
-/* Per-slot sums of v from its pair bits: for every slot s, the normalized
- * sum of u over s and the slots t with CLN_HAS(chosen, s, t); the smooth
- * sum for a slot of a zero-area face. */
-CLN_INLINE void cln_store_slots(int chosen, int v, int n_vertices, const float *ux, const float *uy, const float *uz,
-                            const float *nx, const float *ny, const float *nz, float tx, float ty, float tz,
-                            __global float *slot_normals)
+/* Row c (an internal corner) of the output: face_order maps its face. */
+CLN_INLINE void cln_store_row(float *s, int c, __global const int *face_order, __global float *normals)
+{
+#if CLN_FACE_ORDER
+    int row = face_order[c / 3] * 3 + c % 3;
+#else
+    int row = c;
+#endif
+    cln_store_unit(s[0], s[1], s[2], row, normals);
+}
+
+/* Per-slot sums of v from its pair bits, stored in its corners' output
+ * rows: for every used slot s (s < degree, the corner csr_corners[begin +
+ * s]), the normalized sum of u over s and the slots t with
+ * CLN_HAS(chosen, s, t); the smooth sum for a slot of a zero-area face. */
+CLN_INLINE void cln_store_slots(int chosen, int begin, int degree, __global const int *csr_corners,
+                                __global const int *face_order, const float *ux, const float *uy, const float *uz,
+                                const float *nx, const float *ny, const float *nz, float tx, float ty, float tz,
+                                __global float *normals)
 {
 #pragma unroll
     for (int s = 0; s < CLN_SLOTS; ++s) {
-        float sx = tx, sy = ty, sz = tz;
+        float sum[3] = {tx, ty, tz};
         if (!CLN_IS_ZERO(s)) {
-            sx = ux[s];
-            sy = uy[s];
-            sz = uz[s];
+            sum[0] = ux[s];
+            sum[1] = uy[s];
+            sum[2] = uz[s];
 #pragma unroll
             for (int t = 0; t < CLN_SLOTS; ++t) {
                 if (t != s && CLN_HAS(chosen, s, t)) {
-                    sx += ux[t];
-                    sy += uy[t];
-                    sz += uz[t];
+                    sum[0] += ux[t];
+                    sum[1] += uy[t];
+                    sum[2] += uz[t];
                 }
             }
         }
-        cln_store_unit(sx, sy, sz, s * n_vertices + v, slot_normals);
+        if (s < degree)
+            cln_store_row(sum, csr_corners[begin + s], face_order, normals);
     }
 }
 
-/* Stage 1b: corner_normals_crease -- the per-slot normals of the vertices
- * that stage 1 marked CLN_PER_SLOT, by the exact pairwise rule (it
- * returns at once for the others).
+/* Stage 1b: corner_normals_crease -- the corners of the vertices that
+ * stage 1 marked CLN_PER_SLOT, by the exact pairwise rule, written to
+ * their output rows (it returns at once for the other vertices).
  * One work-item per internal vertex v (global size may exceed n_vertices).
  * inputs   positions, slots, slot_links   as for stage 1
- *          kinds           from stage 1
- *          n_slots         CLN_SLOTS (see the cone rule's loop)
- * outputs  slot_normals    (CLN_SLOTS * V * 3) float, row s * V + v, at
- *                          CLN_PER_SLOT vertices only
+ *          csr_offsets  (V + 1,) int, csr_corners (3F,) int: the CSR, whose
+ *                       row order is the slot order
+ *          face_order   (F,) int, caller face of internal face f (CLN_FACE_ORDER)
+ *          kinds        from stage 1
+ *          n_slots      CLN_SLOTS (see the cone rule's loop)
+ * outputs  normals      (3F * 3) float, the rows of CLN_PER_SLOT vertices' corners
  */
 __kernel void corner_normals_crease(CLN_POSITIONS positions,
                                     __global const int *slots,
                                     CLN_FAN_PARAMETER(__global const int *slot_links)
+                                    __global const int *csr_offsets,
+                                    __global const int *csr_corners,
+                                    __global const int *face_order,
                                     __global const uchar *kinds,
                                     // outputs
-                                    __global float *slot_normals,
+                                    __global float *normals,
                                     const float threshold,
                                     const int n_slots,
                                     const int n_vertices)
@@ -285,52 +304,41 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
             chosen |= (row[s] >> t) & 1 ? 1 << CLN_PAIR_BIT(s, t) : 0;
     }
 #endif
-    cln_store_slots(chosen, v, n_vertices, ux, uy, uz, nx, ny, nz, tx, ty, tz, slot_normals);
+    int begin = csr_offsets[v];
+    cln_store_slots(chosen, begin, csr_offsets[v + 1] - begin, csr_corners, face_order, ux, uy, uz, nx, ny, nz, tx, ty,
+                    tz, normals);
 }
 
-/* Stage 2: corner_normals_scatter -- copy stage 1's normals to the corners,
- * in output order (sequential stores).
+/* Stage 2: corner_normals_scatter -- stage 1's m to every corner, in
+ * output order (sequential stores).  It runs before corner_normals_crease
+ * and corner_normals_loop, which overwrite the rows of the vertices whose
+ * corners do not all take m (so no row needs a test here).
  * One work-item per output row r = f * 3 + k, corner k of caller face f
  * (global size may exceed 3F).
  * inputs   row_vertex      (3F,) int, internal vertex of corner r
- *          row_slot        (3F,) uchar, its slot (position in the vertex's
- *                          CSR row), meaningful below CLN_SLOTS
- *          kinds, vertex_normals, slot_normals   from stage 1
- * outputs  normals         (3F * 3) float; rows of CLN_LOOP vertices are
- *                          left to corner_normals_loop
+ *          vertex_normals  (V * 3) float, from stage 1
+ * outputs  normals         (3F * 3) float, every row
  */
 __kernel void corner_normals_scatter(__global const int *row_vertex,
-                                     __global const uchar *row_slot,
-                                     __global const uchar *kinds,
                                      __global const float *vertex_normals,
-                                     __global const float *slot_normals,
                                      // outputs
                                      __global float *normals,
-                                     const int n_vertices,
                                      const int n_rows)
 {
     int r = get_global_id(0);
     if (r >= n_rows)
         return;
 #if CLN_PREFETCH
-    /* the stage-1 rows of the corner 512 rows ahead: ~30% off this kernel on
-     * a CPU, whose gathers by vertex otherwise wait on memory one by one */
-    if (r + 512 < n_rows) {
-        int ahead = row_vertex[r + 512];
-        __builtin_prefetch(kinds + ahead);
-        __builtin_prefetch(vertex_normals + 3 * ahead);
-    }
+    /* the stage-1 row of the corner 512 rows ahead: a CPU's gathers by
+     * vertex otherwise wait on memory one by one */
+    if (r + 512 < n_rows)
+        __builtin_prefetch(vertex_normals + 3 * row_vertex[r + 512]);
 #endif
     int v = row_vertex[r];
-    int kind = kinds[v];
-    if (kind == CLN_LOOP)
-        return;
     /* scalar loads and stores: vload3/vstore3 measured ~1.5x slower here */
-    __global const float *source = kind == CLN_ONE_NORMAL ? vertex_normals : slot_normals;
-    size_t row = kind == CLN_ONE_NORMAL ? (size_t)v : (size_t)row_slot[r] * n_vertices + v;
-    normals[3 * r] = source[3 * row];
-    normals[3 * r + 1] = source[3 * row + 1];
-    normals[3 * r + 2] = source[3 * row + 2];
+    normals[3 * r] = vertex_normals[3 * v];
+    normals[3 * r + 1] = vertex_normals[3 * v + 1];
+    normals[3 * r + 2] = vertex_normals[3 * v + 2];
 }
 
 /* ---- vertices with more than CLN_SLOTS corners: loops over the CSR ---- */
@@ -353,16 +361,6 @@ CLN_INLINE bool cln_is_zero(const float *n)
 CLN_INLINE bool cln_smooth(const float *n, const float *m, float threshold)
 {
     return n[0] * m[0] + n[1] * m[1] + n[2] * m[2] > threshold;
-}
-
-CLN_INLINE void cln_store_row(float *s, int c, __global const int *face_order, __global float *normals)
-{
-#if CLN_FACE_ORDER
-    int row = face_order[c / 3] * 3 + c % 3;
-#else
-    int row = c;
-#endif
-    cln_store_unit(s[0], s[1], s[2], row, normals);
 }
 
 /* corner_normals_loop -- every corner of the listed vertices, by loops over

@@ -73,6 +73,15 @@
 
 #define CLN_CORNER_WEIGHTED (CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX)
 
+/* Corner normals' stage 1 (CLN_FAN defined) also takes the length of each
+ * vertex's terms, their sum and the least (cln_lengths_keep_smooth): each
+ * triangle's |u| in local memory, cln_term_length. */
+#ifdef CLN_FAN
+#define CLN_TERM_LENGTHS 1
+#else
+#define CLN_TERM_LENGTHS 0
+#endif
+
 /* Below, float3 comparisons by operator, |x| by mask and dot products by
  * cln_dot3: PoCL 3.0 calls isgreater, isless, fabs and dot on vectors out
  * of line in these (scalar) kernels, spilling around each call (with them,
@@ -145,6 +154,17 @@ CLN_INLINE void cln_triangle_terms(float3 p0, float3 p1, float3 p2, float *ux, f
 #endif
 }
 
+/* |u| of a triangle's term as every kernel takes it: sqrt(u . u) for area
+ * weighting, else 1, or 0 for a zero-area face (u = c / |c| or 0). */
+CLN_INLINE float cln_term_length(float ux, float uy, float uz)
+{
+#if CLN_WEIGHTING == CLN_AREA
+    return CLN_SQRT(ux * ux + uy * uy + uz * uz);
+#else
+    return ux != 0.0f || uy != 0.0f || uz != 0.0f ? 1.0f : 0.0f;
+#endif
+}
+
 /* s += w u, one corner's term (the only way terms are added) */
 CLN_INLINE void cln_add_term(float ux, float uy, float uz, float w, float *sx, float *sy, float *sz)
 {
@@ -157,6 +177,17 @@ CLN_INLINE void cln_add_term(float ux, float uy, float uz, float w, float *sx, f
     *sy += uy;
     *sz += uz;
 #endif
+}
+
+/* The length of a corner's term w u (u's length `length`, cln_term_length)
+ * added to *total, and *least the smaller of it and the length. */
+CLN_INLINE void cln_add_length(float length, float w, float *total, float *least)
+{
+#if CLN_CORNER_WEIGHTED
+    length *= w;
+#endif
+    *total += length;
+    *least = length < *least ? length : *least;
 }
 
 #if CLN_LANES == 8
@@ -267,7 +298,8 @@ CLN_INLINE float8 cln_atan2_nonneg8(float8 y, float8 x)
  * ux, uy, uz and (angle, max) the corner weights into weights. */
 CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint *triangles, __local const float *px,
                                     __local const float *py, __local const float *pz, __local float *ux,
-                                    __local float *uy, __local float *uz, __local float *weights)
+                                    __local float *uy, __local float *uz, __local float *weights,
+                                    __local float *lengths)
 {
     int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7) + t8;
     uint8 packed = lane < n_triangles ? vload8(0, triangles + t8) : (uint8)(0u); /* local id 0 past the end */
@@ -314,6 +346,13 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
     vstore8(cx, 0, ux + t8);
     vstore8(cy, 0, uy + t8);
     vstore8(cz, 0, uz + t8);
+#if CLN_TERM_LENGTHS /* cln_term_length, 8 lanes */
+#if CLN_WEIGHTING == CLN_AREA
+    vstore8(cln_sqrt8(cx * cx + cy * cy + cz * cz), 0, lengths + t8);
+#else
+    vstore8(inv_len_c > 0.0f ? (float8)(1.0f) : (float8)(0.0f), 0, lengths + t8);
+#endif
+#endif
 }
 
 /* Prefetch the rows cluster `ahead` reads (its table's positions).  Its
@@ -335,7 +374,8 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
 #define CLN_CLUSTER_LOCALS                                                               \
     __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];                          \
     __local float ux[CLN_TRIANGLES], uy[CLN_TRIANGLES], uz[CLN_TRIANGLES];              \
-    __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1]
+    __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1];                 \
+    __local float lengths[CLN_TERM_LENGTHS ? CLN_TRIANGLES : 1]
 
 /* The first two phases of a cluster's work-group: gather the table's
  * positions into local memory (CLN_LANES 8: and prefetch those of the
@@ -346,7 +386,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
                                  __global const int *triangle_offsets,
                                  __global const uint *triangles, __local float *px, __local float *py,
                                  __local float *pz, __local float *ux, __local float *uy, __local float *uz,
-                                 __local float *weights)
+                                 __local float *weights, __local float *lengths)
 {
     int c = get_group_id(0), l = get_local_id(0), group = get_local_size(0);
     int table_start = table_offsets[c], n_table = table_offsets[c + 1] - table_start;
@@ -366,7 +406,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
     /* one pass: the local size is >= CLN_TRIANGLES / 8 (a loop here measured
      * ~6% slower over the kernel) */
     if (8 * l < n_triangles)
-        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, px, py, pz, ux, uy, uz, weights);
+        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, px, py, pz, ux, uy, uz, weights, lengths);
 #else
     for (int t = l; t < n_triangles; t += group) {
         uint packed = triangles[triangle_start + t];
@@ -379,6 +419,9 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
         ux[t] = x;
         uy[t] = y;
         uz[t] = z;
+#if CLN_TERM_LENGTHS
+        lengths[t] = cln_term_length(x, y, z);
+#endif
 #if CLN_CORNER_WEIGHTED
         weights[t] = w.x;
         weights[CLN_TRIANGLES + t] = w.y;
@@ -390,11 +433,18 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
     return table_start;
 }
 
-/* The raw sum of an owned vertex's terms, entries [begin, end) in order. */
+/* The raw sum of an owned vertex's terms, entries [begin, end) in order;
+ * with CLN_TERM_LENGTHS also the sum of their lengths into *total and the
+ * least into *least (cln_add_length). */
 CLN_INLINE void cln_cluster_sum(int begin, int end, __global const ushort *entries, __local const float *ux,
                                 __local const float *uy, __local const float *uz, __local const float *weights,
-                                float *sx, float *sy, float *sz)
+                                __local const float *lengths, float *sx, float *sy, float *sz, float *total,
+                                float *least)
 {
+#if CLN_TERM_LENGTHS
+    *total = 0.0f;
+    *least = FLT_MAX;
+#endif
     for (int e = begin; e < end; ++e) {
         uint entry = entries[e];
         uint t = entry >> 2;
@@ -404,16 +454,21 @@ CLN_INLINE void cln_cluster_sum(int begin, int end, __global const ushort *entri
         float w = 1.0f;
 #endif
         cln_add_term(ux[t], uy[t], uz[t], w, sx, sy, sz);
+#if CLN_TERM_LENGTHS
+        cln_add_length(lengths[t], w, total, least);
+#endif
     }
 }
 
 /* The raw sum of owned vertex i's terms (sequence index i). */
 CLN_INLINE float3 cln_vertex_sum(int i, __global const int *entry_offsets, __global const ushort *entries,
                                  __local const float *ux, __local const float *uy, __local const float *uz,
-                                 __local const float *weights)
+                                 __local const float *weights, __local const float *lengths, float *total,
+                                 float *least)
 {
     float sx = 0.0f, sy = 0.0f, sz = 0.0f;
-    cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, &sx, &sy, &sz);
+    cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, lengths, &sx, &sy, &sz, total,
+                    least);
     return (float3)(sx, sy, sz);
 }
 
@@ -422,19 +477,27 @@ CLN_INLINE float3 cln_vertex_sum(int i, __global const int *entry_offsets, __glo
  * into x, y, z[0 .. 8) (lane j: vertex first + j; past count: 0): their
  * eight sums side by side, then one float8 normalization.  The sums are
  * written out lane by lane: as a loop LLVM kept the lanes in memory and
- * they ran ~20% slower. */
+ * they ran ~20% slower.  With CLN_TERM_LENGTHS also each lane's sum of its
+ * terms' lengths, the least and its raw sum's squared length into total,
+ * least and squared[0 .. count). */
 CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entry_offsets,
                                   __global const ushort *entries, __local const float *ux, __local const float *uy,
-                                  __local const float *uz, __local const float *weights, float *x, float *y, float *z)
+                                  __local const float *uz, __local const float *weights, __local const float *lengths,
+                                  float *x, float *y, float *z, float *total, float *least, float *squared)
 {
-#define CLN_LANE_SUM(j) \
-    ((j) < count ? cln_vertex_sum(first + (j), entry_offsets, entries, ux, uy, uz, weights) : (float3)(0.0f))
+#define CLN_LANE_SUM(j)                                                                                         \
+    ((j) < count ? cln_vertex_sum(first + (j), entry_offsets, entries, ux, uy, uz, weights, lengths, &total[j], \
+                                  &least[j])                                                                    \
+                 : (float3)(0.0f))
     float3 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
     float3 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
 #undef CLN_LANE_SUM
     float8 nx = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);
     float8 ny = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);
     float8 nz = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);
+#if CLN_TERM_LENGTHS
+    cln_unpack8(nx * nx + ny * ny + nz * nz, squared);
+#endif
     cln_normalize8(&nx, &ny, &nz);
     cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);
 }
@@ -467,7 +530,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
 {
     CLN_CLUSTER_LOCALS;
     int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles,
-                                        px, py, pz, ux, uy, uz, weights);
+                                        px, py, pz, ux, uy, uz, weights, lengths);
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
 #if CLN_LANES == 8
@@ -476,8 +539,9 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
     int v8 = 8 * l;
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
-        float x[8], y[8], z[8];
-        cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, x, y, z);
+        float x[8], y[8], z[8], total[8], least[8], squared[8]; /* the last three unused here */
+        cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, lengths, x, y, z, total, least,
+                          squared);
         for (int j = 0; j < count; ++j) {
             int v = table[table_start + v8 + j];
             CLN_STORE_ONCE(x[j], normals + 3 * v);
@@ -488,8 +552,9 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
 #else
     if (l < n_owned) {
         int i = range.x + l;
-        float sx = 0.0f, sy = 0.0f, sz = 0.0f;
-        cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, &sx, &sy, &sz);
+        float sx = 0.0f, sy = 0.0f, sz = 0.0f, total, least; /* the last two unused here */
+        cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, lengths, &sx, &sy, &sz,
+                        &total, &least);
         cln_store_unit(sx, sy, sz, table[table_start + l], normals);
     }
 #endif
@@ -630,6 +695,23 @@ CLN_INLINE bool cln_keeps_smooth(float ux, float uy, float uz, float mx, float m
 #endif
 }
 
+/* Whether the lengths of a vertex's terms alone show that each of its faces
+ * keeps it on its smooth normal m (no second look at the terms).  For terms
+ * u_t of lengths l_t (sum L, least l_min) and raw sum S (m = S / |S|),
+ * l_t - u_t . m >= 0 for every t and these add up to L - |S|: so each
+ * face's cos(angle to m) >= 1 - (L - |S|) / l_min, which passes the test
+ * of cln_keeps_smooth (> h, h^2 = half_threshold_squared) when
+ * L - |S| < (1 - h) l_min; 1e-5 L is added for the rounding of L and |S|
+ * (~1e-6 L).  A zero term (l_min = 0) never passes here, nor a sum out of
+ * float range.  Every kernel computes L, l_min and |S|^2 the same way
+ * (cln_add_length, in CSR order), so they decide alike. */
+CLN_INLINE bool cln_lengths_keep_smooth(float squared, float total, float least, float half_threshold_squared)
+{
+    float h = CLN_SQRT(half_threshold_squared); /* 2 turns the test off: (1 - h) l_min <= 0 */
+    return squared >= FLT_MIN && squared <= 1e30f && total <= 1e15f &&
+           (total - CLN_SQRT(squared)) + 1e-5f * total < (1.0f - h) * least;
+}
+
 /* Stage 1's outputs for vertex v with `degree` corners: its kind (CLN_LOOP
  * past CLN_SLOTS corners, CLN_ONE_NORMAL when `one`: every face keeps it on m and,
  * fan rule, its links connect its corners; else CLN_PER_SLOT) and m. */
@@ -644,15 +726,19 @@ CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uch
 
 /* Stage 1's outputs for owned vertex i (sequence index; caller id v) with
  * smooth normal m: its kind (CLN_ONE_NORMAL when each of its at most
- * CLN_SLOTS faces keeps it on m) and m. */
+ * CLN_SLOTS faces keeps it on m: shown by its terms' lengths, or else
+ * tested face by face) and m.  total, least, squared: from
+ * cln_cluster_sum and S (cln_lengths_keep_smooth). */
 CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets, __global const ushort *entries,
                                  __local const float *ux, __local const float *uy, __local const float *uz,
                                  CLN_LINKS_PARAMETER __global uchar *kinds, __global float *vertex_normals, float mx,
-                                 float my, float mz, float half_threshold_squared)
+                                 float my, float mz, float total, float least, float squared,
+                                 float half_threshold_squared)
 {
     int begin = entry_offsets[i], end = entry_offsets[i + 1];
     bool one = end - begin <= CLN_SLOTS; /* past it: the loop kernel, untested */
-    for (int e = begin; one && e < end; ++e) {
+    bool shown = one && cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
+    for (int e = begin; one && !shown && e < end; ++e) {
         uint t = entries[e] >> 2;
         one = cln_keeps_smooth(ux[t], uy[t], uz[t], mx, my, mz, half_threshold_squared);
     }
@@ -679,7 +765,7 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
 {
     CLN_CLUSTER_LOCALS;
     int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets,
-                                        triangles, px, py, pz, ux, uy, uz, weights);
+                                        triangles, px, py, pz, ux, uy, uz, weights, lengths);
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
 #if CLN_LANES == 8
@@ -687,22 +773,25 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
     int v8 = 8 * l;
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
-        float x[8], y[8], z[8];
-        cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, x, y, z);
+        float x[8], y[8], z[8], total[8], least[8], squared[8];
+        cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, lengths, x, y, z, total, least,
+                          squared);
         for (int j = 0; j < count; ++j) {
             int v = table[table_start + v8 + j];
             cln_corner_stage(first + j, v, entry_offsets, entries, ux, uy, uz, CLN_LINKS_ARGUMENT kinds,
-                             vertex_normals, x[j], y[j], z[j], half_threshold_squared);
+                             vertex_normals, x[j], y[j], z[j], total[j], least[j], squared[j], half_threshold_squared);
         }
     }
 #else
     if (l < n_owned) {
         int i = range.x + l;
-        float mx = 0.0f, my = 0.0f, mz = 0.0f;
-        cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, &mx, &my, &mz);
+        float mx = 0.0f, my = 0.0f, mz = 0.0f, total, least;
+        cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, lengths, &mx, &my, &mz,
+                        &total, &least);
+        float squared = mx * mx + my * my + mz * mz;
         cln_normalize(&mx, &my, &mz);
         cln_corner_stage(i, table[table_start + l], entry_offsets, entries, ux, uy, uz, CLN_LINKS_ARGUMENT kinds,
-                         vertex_normals, mx, my, mz, half_threshold_squared);
+                         vertex_normals, mx, my, mz, total, least, squared, half_threshold_squared);
     }
 #endif
 }
@@ -734,13 +823,14 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
     int begin = csr_offsets[v], end = csr_offsets[v + 1];
     int spill = overflow_offsets[v] - CLN_SLOTS - begin;
     float3 pv = CLN_POSITION(positions, v);
-    float mx = 0.0f, my = 0.0f, mz = 0.0f;
+    float mx = 0.0f, my = 0.0f, mz = 0.0f, total = 0.0f, least = FLT_MAX;
     float kept_x[CLN_SLOTS], kept_y[CLN_SLOTS], kept_z[CLN_SLOTS];
     for (int e = begin; e < end; ++e) {
         float ux, uy, uz;
         float w = cln_row_term(positions, csr_corners, slots, overflow, v, pv, e, begin, spill, n_vertices, &ux, &uy,
                                &uz);
         cln_add_term(ux, uy, uz, w, &mx, &my, &mz);
+        cln_add_length(cln_term_length(ux, uy, uz), w, &total, &least);
         int s = e - begin;
         if (s < CLN_SLOTS) {
             kept_x[s] = ux;
@@ -748,10 +838,12 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
             kept_z[s] = uz;
         }
     }
+    float squared = mx * mx + my * my + mz * mz;
     cln_normalize(&mx, &my, &mz);
     int degree = end - begin;
     bool one = degree <= CLN_SLOTS;
-    for (int s = 0; one && s < degree; ++s)
+    bool shown = one && cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
+    for (int s = 0; one && !shown && s < degree; ++s)
         one = cln_keeps_smooth(kept_x[s], kept_y[s], kept_z[s], mx, my, mz, half_threshold_squared);
     cln_store_corner_stage(v, degree, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
 }

@@ -409,3 +409,58 @@ def test_both_forms_normalize_sums_of_any_scale_alike(weighting, queue, monkeypa
             expected = rows[scale]
             assert np.array_equal(_device_normals(queue, topology, frame, weighting, "clusters"), expected), scale
         assert np.array_equal(_device_normals(queue, fan, fan_frame, weighting, "clusters"), fan_rows)
+
+
+def _corner_stage_outputs(queue, topology, vertices, options) -> tuple[np.ndarray, np.ndarray]:
+    """A corner call's stage-1 outputs, read from its workspace: each
+    vertex's kind (0: every corner takes m) and m."""
+    from clnormals.backends.opencl.device_topology import shared_workspace
+
+    clnormals.corner_normals(vertices, topology, queue=queue, **options)
+    workspace, n = shared_workspace(topology, queue.context), len(vertices)
+    kinds = _read(queue, workspace.scratch("corner_kinds", n), np.uint8, n)
+    smooth = _read(queue, workspace.scratch("corner_vertex_normals", 12 * n), np.float32, 3 * n).reshape(-1, 3)
+    return kinds, smooth
+
+
+@pytest.mark.parametrize("rule", clnormals.RULES)
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_corner_stage_shortcut_marks_only_vertices_whose_faces_are_near_m(weighting, rule, queue, monkeypatch):
+    """Stage 1 marks a vertex "every corner takes m" from its terms' lengths
+    (cln_lengths_keep_smooth) or else face by face.  On a sphere whose noise
+    grows across it (smooth vertices, creased ones and all between), every
+    vertex so marked has each face normal within half the crease angle of m
+    (float64), and the first call (CSR rows), the layout's CPU form and its
+    GPU form mark the same vertices with the same m."""
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    rng = np.random.default_rng(5)
+    amplitude = 0.02 * (sphere.vertices[:, :1] + 1) / 2
+    vertices = (sphere.vertices * (1 + amplitude * rng.standard_normal((len(sphere.vertices), 1)))).astype(np.float32)
+    faces = sphere.faces
+    options = {"crease_angle": 30.0, "weighting": weighting, "rule": rule}
+
+    def stage_outputs() -> list[tuple[np.ndarray, np.ndarray]]:
+        topology = clnormals.Topology(faces, len(vertices))
+        first = _corner_stage_outputs(queue, topology, vertices, options)
+        layout = _corner_stage_outputs(queue, topology, vertices, options)
+        assert constants_of(topology, queue.context).clusters() is not None
+        return [first, layout]
+
+    outputs = stage_outputs()
+    monkeypatch.setattr(clusters, "lanes", lambda device: 1)
+    outputs += stage_outputs()
+    kinds, smooth = outputs[0]
+    for other_kinds, other_smooth in outputs[1:]:
+        assert np.array_equal(other_kinds, kinds)
+        assert np.array_equal(other_smooth[kinds == 0], smooth[kinds == 0])
+    one = kinds == 0
+    assert 0.2 < one.mean() < 0.98  # the premise: both kinds, in numbers
+    corners = vertices.astype(np.float64)[faces]
+    cross = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    unit = cross / np.linalg.norm(cross, axis=1, keepdims=True)
+    half = np.radians(options["crease_angle"] / 2)
+    for k in range(3):
+        marked = one[faces[:, k]]
+        cosines = np.einsum("ij,ij->i", unit[marked], smooth[faces[marked, k]].astype(np.float64))
+        worst = np.degrees(np.arccos(cosines.min()))
+        assert cosines.min() > np.cos(half + 1e-6), f"a marked vertex has a face {worst:.3f}° off m"

@@ -237,12 +237,12 @@ def test_one_shot_scratch_is_reused_not_shared(queue):
     vertices, faces = procedural_mesh(2000)
     clnormals.corner_normals(vertices, faces, crease_angle=30, queue=queue)
     kept = dict(buffers.spares._kept.get(queue.context, {}))
-    assert "corner_slot_normals" in kept
+    assert "corner_vertex_normals" in kept
     first = device_topology.shared_workspace(clnormals.Topology(faces, len(vertices)), queue.context)
     second = device_topology.shared_workspace(clnormals.Topology(faces, len(vertices)), queue.context)
-    nbytes = kept["corner_slot_normals"].size
-    a, b = first.scratch("corner_slot_normals", nbytes), second.scratch("corner_slot_normals", nbytes)
-    assert a is kept["corner_slot_normals"] and b is not a
+    nbytes = kept["corner_vertex_normals"].size
+    a, b = first.scratch("corner_vertex_normals", nbytes), second.scratch("corner_vertex_normals", nbytes)
+    assert a is kept["corner_vertex_normals"] and b is not a
     expected = clnormals.corner_normals(vertices, faces, crease_angle=30, backend="numpy")
     got = clnormals.corner_normals(vertices, faces, crease_angle=30, queue=queue)
     np.testing.assert_allclose(got, expected, atol=1e-5)

@@ -4,9 +4,10 @@ Stages (kernels/corner_normals.cl): each vertex's smooth normal m and its
 kind (every corner gets m, per-slot sums, or the loop kernel), from the
 cluster layout's terms (clusters.enqueue_corner_stage: the vertex normals'
 bits; a Topology's first call from its CSR, the same bits) or, for a
-reordered Topology, from the fused kernel; the exact pairwise rule at the
-other vertices; a scatter of those to the corners in output order; and a
-loop kernel for the vertices with more than SLOTS corners."""
+reordered Topology, from the fused kernel; a scatter of m to every corner
+in output order; then the exact pairwise rule at the other vertices and a
+loop kernel for the vertices with more than SLOTS corners, each
+overwriting its vertices' rows."""
 
 from __future__ import annotations
 
@@ -79,14 +80,7 @@ def enqueue_corner_normals(
     internal, packed, wait = workspace.to_internal(queue, positions, wait_for)
     faces_reordered = topology.faces_reordered
     kinds = scratch("corner_kinds", n_vertices)
-    vertex_normals = scratch("corner_vertex_normals", 12 * n_vertices)
-    slot_normals = scratch("corner_slot_normals", 12 * SLOTS * n_vertices)
-    for buffer, nbytes in (
-        (normals, 12 * n_rows),
-        (vertex_normals, 12 * n_vertices),
-        (slot_normals, 12 * SLOTS * n_vertices),
-    ):
-        buffers.poison(queue, buffer, nbytes)
+    buffers.poison(queue, normals, 12 * n_rows)
 
     def kernel(name: str) -> cl.Kernel:
         return _kernel(queue.context, name, weighting, rule, packed, faces_reordered)
@@ -94,6 +88,8 @@ def enqueue_corner_normals(
     # the fan rule's edge adjacency: a kernel parameter of the fan rule only
     # (the cone rule reads none, and its Topology never builds it)
     slot_links = (constants["slot_links"],) if rule == "fan" else ()
+    vertex_normals = scratch("corner_vertex_normals", 12 * n_vertices)
+    buffers.poison(queue, vertex_normals, 12 * n_vertices)
     if workspace.reordered:  # the cluster kernels read and write caller ids: the fused stage here
         stage1 = buffers.launch(
             kernel("corner_normals_fused"),
@@ -123,33 +119,33 @@ def enqueue_corner_normals(
             layout=constants.clusters(),
             wait_for=wait,
         )
-    stage1 = buffers.launch(
+    # m to every row, then the rows of the other vertices overwritten
+    scattered = buffers.launch(
+        kernel("corner_normals_scatter"),
+        queue,
+        n_rows,
+        constants["row_vertex"],
+        vertex_normals,
+        normals,
+        np.int32(n_rows),
+        wait_for=[stage1],
+    )
+    event = buffers.launch(
         kernel("corner_normals_crease"),
         queue,
         n_vertices,
         internal,
         constants["slots"],
         *slot_links,
+        constants["csr_offsets"],
+        constants["csr_corners"],
+        constants["face_order"],
         kinds,
-        slot_normals,
+        normals,
         threshold(crease_angle),
         np.int32(SLOTS),
         np.int32(n_vertices),
-        wait_for=[stage1],
-    )
-    event = buffers.launch(
-        kernel("corner_normals_scatter"),
-        queue,
-        n_rows,
-        constants["row_vertex"],
-        constants["row_slot"],
-        kinds,
-        vertex_normals,
-        slot_normals,
-        normals,
-        np.int32(n_vertices),
-        np.int32(n_rows),
-        wait_for=[stage1],
+        wait_for=[scattered],
     )
     n_listed = len(topology.overflow_vertices)
     if n_listed:
