@@ -23,9 +23,10 @@
  * A CPU device runs a work-group's work-items one after another, so its
  * SIMD lanes and its memory parallelism come from within a work-item: at
  * 2.22M vertices on PoCL 3.0 the float8 triangle terms took ~17% off the
- * kernel, the prefetch ~15% more, the float8 vertex sums ~7% and the
- * streaming stores ~4% (~13% with the vertices shuffled; docs/performance.md).
- * Both forms give the same bits.
+ * kernel, the prefetch ~15% more, the float8 vertex sums ~7%, the
+ * streaming stores ~4% (~13% with the vertices shuffled) and the terms as
+ * float4s in local memory ~8% (docs/performance.md).  Both forms give the
+ * same bits.
  *
  * A vertex with no contributing face gets (0, 0, 0); every other vertex a
  * unit vector.
@@ -73,9 +74,9 @@
 
 #define CLN_CORNER_WEIGHTED (CLN_WEIGHTING == CLN_ANGLE || CLN_WEIGHTING == CLN_MAX)
 
-/* Corner normals' stage 1 (CLN_FAN defined) also takes the length of each
+/* Corner normals' stage 1 (CLN_FAN defined) also takes the lengths of each
  * vertex's terms, their sum and the least (cln_lengths_keep_smooth): each
- * triangle's |u| in local memory, cln_term_length. */
+ * triangle's |u| (cln_term_length) beside u in local memory. */
 #ifdef CLN_FAN
 #define CLN_TERM_LENGTHS 1
 #else
@@ -165,7 +166,8 @@ CLN_INLINE float cln_term_length(float ux, float uy, float uz)
 #endif
 }
 
-/* s += w u, one corner's term (the only way terms are added) */
+/* s += w u, one corner's term (cln_cluster_sum adds its float4 terms with
+ * the same expression, lane by lane) */
 CLN_INLINE void cln_add_term(float ux, float uy, float uz, float w, float *sx, float *sy, float *sz)
 {
 #if CLN_CORNER_WEIGHTED
@@ -180,13 +182,16 @@ CLN_INLINE void cln_add_term(float ux, float uy, float uz, float w, float *sx, f
 }
 
 /* The length of a corner's term w u (u's length `length`, cln_term_length)
- * added to *total, and *least the smaller of it and the length. */
+ * added to *total as cln_add_term adds the term (the fourth lane of
+ * cln_cluster_sum's sums), and *least the smaller of it and w length. */
 CLN_INLINE void cln_add_length(float length, float w, float *total, float *least)
 {
 #if CLN_CORNER_WEIGHTED
-    length *= w;
-#endif
+    *total += w * length;
+    length = w * length;
+#else
     *total += length;
+#endif
     *least = length < *least ? length : *least;
 }
 
@@ -294,12 +299,13 @@ CLN_INLINE float8 cln_atan2_nonneg8(float8 y, float8 x)
 #endif
 
 /* The terms of triangles [t8, t8 + 8) of a cluster's n_triangles (those
- * past it get garbage, never read): cln_triangle_terms, 8 lanes, u into
- * ux, uy, uz and (angle, max) the corner weights into weights. */
+ * past it get garbage, never read): cln_triangle_terms, 8 lanes, each
+ * triangle's (u, |u|) into terms (|u| = cln_term_length with
+ * CLN_TERM_LENGTHS, else 0) and (angle, max) the corner weights into
+ * weights. */
 CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint *triangles, __local const float *px,
-                                    __local const float *py, __local const float *pz, __local float *ux,
-                                    __local float *uy, __local float *uz, __local float *weights,
-                                    __local float *lengths)
+                                    __local const float *py, __local const float *pz, __local float4 *terms,
+                                    __local float *weights)
 {
     int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7) + t8;
     uint8 packed = lane < n_triangles ? vload8(0, triangles + t8) : (uint8)(0u); /* local id 0 past the end */
@@ -343,16 +349,23 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
     vstore8(counts ? w1 : (float8)(0.0f), 0, weights + CLN_TRIANGLES + t8);
     vstore8(counts ? w2 : (float8)(0.0f), 0, weights + 2 * CLN_TRIANGLES + t8);
 #endif
-    vstore8(cx, 0, ux + t8);
-    vstore8(cy, 0, uy + t8);
-    vstore8(cz, 0, uz + t8);
-#if CLN_TERM_LENGTHS /* cln_term_length, 8 lanes */
-#if CLN_WEIGHTING == CLN_AREA
-    vstore8(cln_sqrt8(cx * cx + cy * cy + cz * cz), 0, lengths + t8);
+#if !CLN_TERM_LENGTHS
+    float8 length = (float8)(0.0f);
+#elif CLN_WEIGHTING == CLN_AREA /* cln_term_length, 8 lanes */
+    float8 length = cln_sqrt8(cx * cx + cy * cy + cz * cz);
 #else
-    vstore8(inv_len_c > 0.0f ? (float8)(1.0f) : (float8)(0.0f), 0, lengths + t8);
+    float8 length = inv_len_c > 0.0f ? (float8)(1.0f) : (float8)(0.0f);
 #endif
-#endif
+    /* as float4s, so that a sum reads a term with one load (~8% off the
+     * vertex kernel against three float arrays) */
+    terms[t8] = (float4)(cx.s0, cy.s0, cz.s0, length.s0);
+    terms[t8 + 1] = (float4)(cx.s1, cy.s1, cz.s1, length.s1);
+    terms[t8 + 2] = (float4)(cx.s2, cy.s2, cz.s2, length.s2);
+    terms[t8 + 3] = (float4)(cx.s3, cy.s3, cz.s3, length.s3);
+    terms[t8 + 4] = (float4)(cx.s4, cy.s4, cz.s4, length.s4);
+    terms[t8 + 5] = (float4)(cx.s5, cy.s5, cz.s5, length.s5);
+    terms[t8 + 6] = (float4)(cx.s6, cy.s6, cz.s6, length.s6);
+    terms[t8 + 7] = (float4)(cx.s7, cy.s7, cz.s7, length.s7);
 }
 
 /* Prefetch the rows cluster `ahead` reads (its table's positions).  Its
@@ -368,14 +381,14 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
 }
 #endif /* CLN_LANES == 8 */
 
-/* The local arrays of a cluster's work-group: its table's positions, and
- * each triangle's term u and (angle, max) its three corner weights, corner
- * k's at weights[k * CLN_TRIANGLES + t]. */
+/* The local arrays of a cluster's work-group: its table's positions, each
+ * triangle's term u with its length (terms[t] = (u, |u|), the length 0
+ * without CLN_TERM_LENGTHS) and (angle, max) its three corner weights,
+ * corner k's at weights[k * CLN_TRIANGLES + t]. */
 #define CLN_CLUSTER_LOCALS                                                               \
     __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];                          \
-    __local float ux[CLN_TRIANGLES], uy[CLN_TRIANGLES], uz[CLN_TRIANGLES];              \
-    __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1];                 \
-    __local float lengths[CLN_TERM_LENGTHS ? CLN_TRIANGLES : 1]
+    __local float4 terms[CLN_TRIANGLES];                                                \
+    __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1]
 
 /* The first two phases of a cluster's work-group: gather the table's
  * positions into local memory (CLN_LANES 8: and prefetch those of the
@@ -385,8 +398,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
                                  __global const int *table_offsets, __global const int *table,
                                  __global const int *triangle_offsets,
                                  __global const uint *triangles, __local float *px, __local float *py,
-                                 __local float *pz, __local float *ux, __local float *uy, __local float *uz,
-                                 __local float *weights, __local float *lengths)
+                                 __local float *pz, __local float4 *terms, __local float *weights)
 {
     int c = get_group_id(0), l = get_local_id(0), group = get_local_size(0);
     int table_start = table_offsets[c], n_table = table_offsets[c + 1] - table_start;
@@ -406,7 +418,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
     /* one pass: the local size is >= CLN_TRIANGLES / 8 (a loop here measured
      * ~6% slower over the kernel) */
     if (8 * l < n_triangles)
-        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, px, py, pz, ux, uy, uz, weights, lengths);
+        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, px, py, pz, terms, weights);
 #else
     for (int t = l; t < n_triangles; t += group) {
         uint packed = triangles[triangle_start + t];
@@ -416,12 +428,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
         float x, y, z;
         float3 w;
         cln_triangle_terms(p0, p1, p2, &x, &y, &z, &w);
-        ux[t] = x;
-        uy[t] = y;
-        uz[t] = z;
-#if CLN_TERM_LENGTHS
-        lengths[t] = cln_term_length(x, y, z);
-#endif
+        terms[t] = (float4)(x, y, z, CLN_TERM_LENGTHS ? cln_term_length(x, y, z) : 0.0f);
 #if CLN_CORNER_WEIGHTED
         weights[t] = w.x;
         weights[CLN_TRIANGLES + t] = w.y;
@@ -433,43 +440,38 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
     return table_start;
 }
 
-/* The raw sum of an owned vertex's terms, entries [begin, end) in order;
- * with CLN_TERM_LENGTHS also the sum of their lengths into *total and the
- * least into *least (cln_add_length). */
-CLN_INLINE void cln_cluster_sum(int begin, int end, __global const ushort *entries, __local const float *ux,
-                                __local const float *uy, __local const float *uz, __local const float *weights,
-                                __local const float *lengths, float *sx, float *sy, float *sz, float *total,
-                                float *least)
+/* The raw sum of an owned vertex's terms, entries [begin, end) in order,
+ * in x, y, z, and (CLN_TERM_LENGTHS) the sum of their lengths in w, each
+ * lane as cln_add_term and cln_add_length take it; with CLN_TERM_LENGTHS
+ * also the least length into *least. */
+CLN_INLINE float4 cln_cluster_sum(int begin, int end, __global const ushort *entries, __local const float4 *terms,
+                                  __local const float *weights, float *least)
 {
-#if CLN_TERM_LENGTHS
-    *total = 0.0f;
-    *least = FLT_MAX;
-#endif
+    float4 sum = (float4)(0.0f);
+    float lowest = FLT_MAX;
     for (int e = begin; e < end; ++e) {
         uint entry = entries[e];
         uint t = entry >> 2;
+        float4 term = terms[t];
 #if CLN_CORNER_WEIGHTED
         float w = weights[(entry & 3u) * CLN_TRIANGLES + t];
+        sum += w * term;
+        float length = w * term.w;
 #else
-        float w = 1.0f;
+        sum += term;
+        float length = term.w;
 #endif
-        cln_add_term(ux[t], uy[t], uz[t], w, sx, sy, sz);
-#if CLN_TERM_LENGTHS
-        cln_add_length(lengths[t], w, total, least);
-#endif
+        lowest = length < lowest ? length : lowest;
     }
+    *least = lowest;
+    return sum;
 }
 
-/* The raw sum of owned vertex i's terms (sequence index i). */
-CLN_INLINE float3 cln_vertex_sum(int i, __global const int *entry_offsets, __global const ushort *entries,
-                                 __local const float *ux, __local const float *uy, __local const float *uz,
-                                 __local const float *weights, __local const float *lengths, float *total,
-                                 float *least)
+/* cln_cluster_sum of owned vertex i (sequence index i). */
+CLN_INLINE float4 cln_vertex_sum(int i, __global const int *entry_offsets, __global const ushort *entries,
+                                 __local const float4 *terms, __local const float *weights, float *least)
 {
-    float sx = 0.0f, sy = 0.0f, sz = 0.0f;
-    cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, lengths, &sx, &sy, &sz, total,
-                    least);
-    return (float3)(sx, sy, sz);
+    return cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, terms, weights, least);
 }
 
 #if CLN_LANES == 8
@@ -479,24 +481,23 @@ CLN_INLINE float3 cln_vertex_sum(int i, __global const int *entry_offsets, __glo
  * written out lane by lane: as a loop LLVM kept the lanes in memory and
  * they ran ~20% slower.  With CLN_TERM_LENGTHS also each lane's sum of its
  * terms' lengths, the least and its raw sum's squared length into total,
- * least and squared[0 .. count). */
+ * least and squared[0 .. 8). */
 CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entry_offsets,
-                                  __global const ushort *entries, __local const float *ux, __local const float *uy,
-                                  __local const float *uz, __local const float *weights, __local const float *lengths,
-                                  float *x, float *y, float *z, float *total, float *least, float *squared)
+                                  __global const ushort *entries, __local const float4 *terms,
+                                  __local const float *weights, float *x, float *y, float *z, float *total,
+                                  float *least, float *squared)
 {
-#define CLN_LANE_SUM(j)                                                                                         \
-    ((j) < count ? cln_vertex_sum(first + (j), entry_offsets, entries, ux, uy, uz, weights, lengths, &total[j], \
-                                  &least[j])                                                                    \
-                 : (float3)(0.0f))
-    float3 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
-    float3 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
+#define CLN_LANE_SUM(j) \
+    ((j) < count ? cln_vertex_sum(first + (j), entry_offsets, entries, terms, weights, &least[j]) : (float4)(0.0f))
+    float4 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
+    float4 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
 #undef CLN_LANE_SUM
     float8 nx = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);
     float8 ny = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);
     float8 nz = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);
 #if CLN_TERM_LENGTHS
     cln_unpack8(nx * nx + ny * ny + nz * nz, squared);
+    cln_unpack8((float8)(s0.w, s1.w, s2.w, s3.w, s4.w, s5.w, s6.w, s7.w), total);
 #endif
     cln_normalize8(&nx, &ny, &nz);
     cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);
@@ -530,7 +531,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
 {
     CLN_CLUSTER_LOCALS;
     int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles,
-                                        px, py, pz, ux, uy, uz, weights, lengths);
+                                        px, py, pz, terms, weights);
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
 #if CLN_LANES == 8
@@ -540,8 +541,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
         float x[8], y[8], z[8], total[8], least[8], squared[8]; /* the last three unused here */
-        cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, lengths, x, y, z, total, least,
-                          squared);
+        cln_eight_normals(first, count, entry_offsets, entries, terms, weights, x, y, z, total, least, squared);
         for (int j = 0; j < count; ++j) {
             int v = table[table_start + v8 + j];
             CLN_STORE_ONCE(x[j], normals + 3 * v);
@@ -552,10 +552,9 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
 #else
     if (l < n_owned) {
         int i = range.x + l;
-        float sx = 0.0f, sy = 0.0f, sz = 0.0f, total, least; /* the last two unused here */
-        cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, lengths, &sx, &sy, &sz,
-                        &total, &least);
-        cln_store_unit(sx, sy, sz, table[table_start + l], normals);
+        float least; /* unused here */
+        float4 sum = cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, terms, weights, &least);
+        cln_store_unit(sum.x, sum.y, sum.z, table[table_start + l], normals);
     }
 #endif
     CLN_END_STORES();
@@ -730,8 +729,8 @@ CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uch
  * tested face by face) and m.  total, least, squared: from
  * cln_cluster_sum and S (cln_lengths_keep_smooth). */
 CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets, __global const ushort *entries,
-                                 __local const float *ux, __local const float *uy, __local const float *uz,
-                                 CLN_LINKS_PARAMETER __global uchar *kinds, __global float *vertex_normals, float mx,
+                                 __local const float4 *terms, CLN_LINKS_PARAMETER __global uchar *kinds,
+                                 __global float *vertex_normals, float mx,
                                  float my, float mz, float total, float least, float squared,
                                  float half_threshold_squared)
 {
@@ -740,7 +739,8 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
     bool shown = one && cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
     for (int e = begin; one && !shown && e < end; ++e) {
         uint t = entries[e] >> 2;
-        one = cln_keeps_smooth(ux[t], uy[t], uz[t], mx, my, mz, half_threshold_squared);
+        float4 term = terms[t];
+        one = cln_keeps_smooth(term.x, term.y, term.z, mx, my, mz, half_threshold_squared);
     }
     cln_store_corner_stage(v, end - begin, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
 }
@@ -765,7 +765,7 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
 {
     CLN_CLUSTER_LOCALS;
     int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets,
-                                        triangles, px, py, pz, ux, uy, uz, weights, lengths);
+                                        triangles, px, py, pz, terms, weights);
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
 #if CLN_LANES == 8
@@ -774,23 +774,22 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
         float x[8], y[8], z[8], total[8], least[8], squared[8];
-        cln_eight_normals(first, count, entry_offsets, entries, ux, uy, uz, weights, lengths, x, y, z, total, least,
-                          squared);
+        cln_eight_normals(first, count, entry_offsets, entries, terms, weights, x, y, z, total, least, squared);
         for (int j = 0; j < count; ++j) {
             int v = table[table_start + v8 + j];
-            cln_corner_stage(first + j, v, entry_offsets, entries, ux, uy, uz, CLN_LINKS_ARGUMENT kinds,
+            cln_corner_stage(first + j, v, entry_offsets, entries, terms, CLN_LINKS_ARGUMENT kinds,
                              vertex_normals, x[j], y[j], z[j], total[j], least[j], squared[j], half_threshold_squared);
         }
     }
 #else
     if (l < n_owned) {
         int i = range.x + l;
-        float mx = 0.0f, my = 0.0f, mz = 0.0f, total, least;
-        cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, ux, uy, uz, weights, lengths, &mx, &my, &mz,
-                        &total, &least);
+        float least;
+        float4 sum = cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, terms, weights, &least);
+        float mx = sum.x, my = sum.y, mz = sum.z, total = sum.w;
         float squared = mx * mx + my * my + mz * mz;
         cln_normalize(&mx, &my, &mz);
-        cln_corner_stage(i, table[table_start + l], entry_offsets, entries, ux, uy, uz, CLN_LINKS_ARGUMENT kinds,
+        cln_corner_stage(i, table[table_start + l], entry_offsets, entries, terms, CLN_LINKS_ARGUMENT kinds,
                          vertex_normals, mx, my, mz, total, least, squared, half_threshold_squared);
     }
 #endif
