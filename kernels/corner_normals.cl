@@ -353,6 +353,30 @@ CLN_INLINE void cln_corner_of(CLN_POSITIONS positions, __global const int *faces
     cln_pair_terms(positions, j, k, px, py, pz, &u[0], &u[1], &u[2], &n[0], &n[1], &n[2]);
 }
 
+/* Rows of at most CLN_LOOP_CACHE corners keep each corner's terms in
+ * private memory (corner_normals_loop): computed once instead of once per
+ * pair of corners. */
+#define CLN_LOOP_CACHE 16
+
+/* The terms (u, n) of the corner at row position p of v's row [start,
+ * end), as cln_corner_of gives them: from `cache` (6 floats a row position)
+ * when `cached`, else computed; p = -1: of corner c, found in the row. */
+CLN_INLINE void cln_loop_terms(CLN_POSITIONS positions, __global const int *faces, __global const int *corners,
+                               int start, int end, bool cached, const float *cache, int p, int c, float px,
+                               float py, float pz, float *u, float *n)
+{
+    if (p < 0)
+        for (p = start; cached && p < end && corners[p] != c;)
+            ++p;
+    if (cached && p < end) {
+        const float *t = cache + 6 * (p - start);
+        u[0] = t[0], u[1] = t[1], u[2] = t[2];
+        n[0] = t[3], n[1] = t[4], n[2] = t[5];
+    } else {
+        cln_corner_of(positions, faces, c, px, py, pz, u, n);
+    }
+}
+
 CLN_INLINE bool cln_is_zero(const float *n)
 {
     return !(n[0] != 0.0f || n[1] != 0.0f || n[2] != 0.0f);
@@ -398,17 +422,26 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
     float px, py, pz;
     CLN_LOAD_XYZ(positions, v, px, py, pz);
     int start = offsets[v], end = offsets[v + 1];
+    bool cached = end - start <= CLN_LOOP_CACHE;
+    float cache[6 * CLN_LOOP_CACHE];
     float total[3] = {0.0f, 0.0f, 0.0f}, u[3], n[3];
     for (int e = start; e < end; ++e) {
         cln_corner_of(positions, faces, corners[e], px, py, pz, u, n);
         total[0] += u[0];
         total[1] += u[1];
         total[2] += u[2];
+        if (cached) {
+            float *t = cache + 6 * (e - start);
+            t[0] = u[0], t[1] = u[1], t[2] = u[2], t[3] = n[0], t[4] = n[1], t[5] = n[2];
+        }
     }
+#define CLN_TERMS_AT(e, u, n) \
+    cln_loop_terms(positions, faces, corners, start, end, cached, cache, e, corners[e], px, py, pz, u, n)
+#define CLN_TERMS_OF(c, u, n) cln_loop_terms(positions, faces, corners, start, end, cached, cache, -1, c, px, py, pz, u, n)
     for (int e = start; e < end; ++e) {
         int c = corners[e];
         float own[3], sum[3];
-        cln_corner_of(positions, faces, c, px, py, pz, sum, own);
+        CLN_TERMS_AT(e, sum, own);
         if (cln_is_zero(own)) {
             cln_store_row(total, c, face_order, normals);
             continue;
@@ -417,7 +450,7 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
         for (int e2 = start; e2 < end; ++e2) {
             if (e2 == e)
                 continue;
-            cln_corner_of(positions, faces, corners[e2], px, py, pz, u, n);
+            CLN_TERMS_AT(e2, u, n);
             if (cln_smooth(n, own, threshold)) {
                 sum[0] += u[0];
                 sum[1] += u[1];
@@ -436,7 +469,7 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
                 ring = true;
                 break;
             }
-            cln_corner_of(positions, faces, next, px, py, pz, u, n);
+            CLN_TERMS_OF(next, u, n);
             if (!cln_smooth(n, prev_n, threshold))
                 break;
             sum[0] += u[0];
@@ -458,7 +491,7 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
             if (across < 0)
                 break;
             int prev = across - across % 3 + (across + 2) % 3;
-            cln_corner_of(positions, faces, prev, px, py, pz, u, n);
+            CLN_TERMS_OF(prev, u, n);
             if (!cln_smooth(n, prev_n, threshold))
                 break;
             sum[0] += u[0];
@@ -472,4 +505,6 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
 #endif
         cln_store_row(sum, c, face_order, normals);
     }
+#undef CLN_TERMS_AT
+#undef CLN_TERMS_OF
 }
