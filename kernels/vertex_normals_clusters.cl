@@ -506,8 +506,9 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
 
 /* vertex_normals_clusters -- one work-group per cluster, one work-item per
  * owned vertex, or per 8 of them and per 8 triangles with CLN_LANES 8
- * (local size >= the largest cluster's owned count, the group size the
- * layout was cut to; with CLN_LANES 8 also >= CLN_TRIANGLES / 8).
+ * (local size: CLN_LANES 1, >= the largest cluster's owned count, the
+ * group size the layout was cut to; CLN_LANES 8, >= CLN_TRIANGLES / 8 and
+ * >= an eighth of that count: clusters._group_shape).
  * inputs   positions         (V * 3) float, caller order, packed
  *          ranges            (n_clusters,) int2, [start, end) of the owned
  *                            vertices in the sequence

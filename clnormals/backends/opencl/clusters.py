@@ -430,6 +430,17 @@ def _cluster_arguments(layout: ClusterLayout) -> tuple[cl.Buffer, ...]:
     return tuple(layout.buffers[name] for name in names)
 
 
+def _group_shape(device: cl.Device, layout: ClusterLayout) -> tuple[tuple[int], tuple[int]]:
+    """The cluster kernels' (global size, local size) on ``device``: one
+    work-group per cluster, of ``layout.group`` work-items (one per owned
+    vertex), or in the CPU form TRIANGLES // 8, the fewest that take a
+    group's terms in one pass (each work-item takes 8 triangles and 8
+    vertices; fewer idle work-items a group measured ~3% faster in file
+    order, ~9% with the vertices shuffled, than ``layout.group``)."""
+    local = max(TRIANGLES // 8, -(-layout.group // 8)) if lanes(device) == 8 else layout.group
+    return (layout.n_clusters * local,), (local,)
+
+
 def group_size(context: cl.Context, weighting: str) -> int:
     """Owned vertices per cluster on ``context``'s device: GROUP, or the
     largest power of two the kernel and device allow below it."""
@@ -457,15 +468,16 @@ def enqueue_vertex_normals(
     events = list(wait_for or [])
     done = []
     if layout.n_clusters:
+        size, local = _group_shape(queue.device, layout)
         done.append(
             buffers.launch(
                 program["vertex_normals_clusters"],
                 queue,
-                (layout.n_clusters * layout.group,),
+                size,
                 positions,
                 *_cluster_arguments(layout),
                 normals,
-                local_size=(layout.group,),
+                local_size=local,
                 wait_for=events or None,
             )
         )
@@ -534,17 +546,18 @@ def enqueue_corner_stage(
     b = layout.buffers
     event = None
     if layout.n_clusters:
+        size, local = _group_shape(queue.device, layout)
         event = buffers.launch(
             program["corner_normals_clusters"],
             queue,
-            (layout.n_clusters * layout.group,),
+            size,
             positions,
             *_cluster_arguments(layout),
             *links,
             kinds,
             vertex_normals,
             half_threshold_squared,
-            local_size=(layout.group,),
+            local_size=local,
             wait_for=wait_for,
         )
     if layout.n_listed or event is None:
