@@ -316,27 +316,11 @@ class Topology:
         return self._corner_slots
 
     @cached_property
-    def _rows(self) -> tuple[np.ndarray, np.ndarray]:
-        slots = self._corner_slots
-        if self.reorder is None:  # internal faces are the caller's
-            row_slot = slots
-            row_vertex = self.faces.ravel()
-        else:
-            row_slot = np.empty((self.n_faces, 3), dtype=np.uint8)
-            row_slot[self.face_order] = slots.reshape(-1, 3)
-            row_vertex = self.rank[self.faces].ravel()
-        return _frozen(row_vertex), _frozen(row_slot.ravel())
-
-    @property
     def row_vertex(self) -> np.ndarray:
         """(3F,) int32 internal vertex of the caller's corner ``f * 3 + k``."""
-        return self._rows[0]
-
-    @property
-    def row_slot(self) -> np.ndarray:
-        """(3F,) uint8 position of the caller's corner ``f * 3 + k`` in its
-        vertex's CSR row (its slot when below SLOTS; clipped at 255)."""
-        return self._rows[1]
+        if self.reorder is None:  # internal vertices and faces are the caller's
+            return _frozen(self.faces.ravel())
+        return _frozen(self.rank[self.faces].ravel())
 
     @cached_property
     def slot_links(self) -> np.ndarray:

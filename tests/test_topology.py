@@ -68,7 +68,7 @@ def test_reorder_mesh_keeps_the_mesh(queue):
 
 def _topology_arrays(topology) -> dict:
     names = ("csr_offsets", "csr_corners", "slots", "overflow_offsets", "overflow", "overflow_vertices")
-    names += ("corner_slots", "row_vertex", "row_slot", "corner_links", "slot_links")
+    names += ("corner_slots", "row_vertex", "corner_links", "slot_links")
     return {name: np.asarray(getattr(topology, name)) for name in names}
 
 
@@ -81,7 +81,7 @@ def _device_build_cases():
     messy = np.concatenate([faces, faces[:50], rng.integers(0, n, (400, 3)), [[7, 7, 8], [9, 9, 9], [3, 4, 3]]])
     yield "messy", messy, n + 5
     # a fan of 300 faces around vertex 0: past the kernel's 16-corner row
-    # cache and past row_slot's 255
+    # cache and past corner_slots' 255
     ring = np.arange(1, 301)
     yield "high valence", np.column_stack([np.zeros(300, np.int64), ring, ring % 300 + 1]), 301
     yield "no faces", np.zeros((0, 3), np.int64), 5

@@ -91,12 +91,12 @@ class TopologyConstants:
             build(cl.CommandQueue(self.context, device), self.topology)
 
 
-_CSR = ("csr_offsets", "csr_corners", "corner_slots", "row_slot", "overflow_vertices")
+_CSR = ("csr_offsets", "csr_corners", "corner_slots", "overflow_vertices")
 _DEVICE_BUILDS = {
     **dict.fromkeys(_CSR, topology_build.build_vertex_layout),
     **dict.fromkeys(("slots", "overflow_offsets", "overflow"), topology_build.build_fused_layout),
     **dict.fromkeys(("corner_links", "slot_links"), topology_build.build_corner_links),
-}  # row_slot: from the corner slots
+}
 
 
 class _Entry:
