@@ -12,6 +12,9 @@ kernel time), normals back to host numpy:
   kernels run;
 * the same two without host work (frames computed beforehand): the
   normals' own throughput;
+* the same with ``method="fused"`` (the per-vertex layout the cluster
+  layout replaced), single calls and ``map``: what the cluster layout gains
+  in a pipeline against what it gains in one call, in the same run;
 * the numpy reference and trimesh, recomputed per frame (a few frames).
 
 Frames/s are medians over --reps runs.  Writes ``pipeline.json`` and
@@ -40,6 +43,9 @@ try:  # the script runs from anywhere
     from benchmarks.common import STANDARD_SIZES, interleaved_seconds, machine, standard_mesh
 except ImportError:
     from common import STANDARD_SIZES, interleaved_seconds, machine, standard_mesh
+
+
+FUSED = "method='fused': "
 
 
 class Deformation:
@@ -224,6 +230,20 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
         for _ in pipe.map(precomputed[:n]):
             pass
 
+    fused_pipe = clnormals.NormalsPipeline(topology, method="fused", queue=queue)
+
+    def fused_pipelined(n):
+        for _ in fused_pipe.map(deform(t) for t in range(n)):
+            pass
+
+    def fused_synchronous_precomputed(n):
+        for t in range(n):
+            clnormals.vertex_normals(precomputed[t], topology, queue=queue, method="fused")
+
+    def fused_pipelined_precomputed(n):
+        for _ in fused_pipe.map(precomputed[:n]):
+            pass
+
     corner_pipe = clnormals.NormalsPipeline(topology, crease_angle=30.0, queue=queue)
 
     def corners_pipelined_precomputed(n):
@@ -250,6 +270,9 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
         "synchronous, frames precomputed (normals only)": (synchronous_precomputed, n_frames),
         "NormalsPipeline.map, frames precomputed (normals only)": (pipelined_precomputed, n_frames),
         "NormalsPipeline.map, corner normals 30 deg, precomputed": (corners_pipelined_precomputed, n_frames),
+        FUSED + "NormalsPipeline.map: host work overlapped": (fused_pipelined, n_frames),
+        FUSED + "synchronous, frames precomputed (normals only)": (fused_synchronous_precomputed, n_frames),
+        FUSED + "NormalsPipeline.map, frames precomputed (normals only)": (fused_pipelined_precomputed, n_frames),
         "trimesh vertex_normals recomputed (with host work)": (trimesh_recomputed, slow_frames),
         "numpy reference (with host work)": (numpy_reference, slow_frames),
     }
@@ -258,8 +281,9 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
     )
     for case, rate in measured.items():
         result["rows"].append({"case": case, **rate})
-        print(f"  {case:58s} {rate['median_fps']:8.2f} frames/s (best {rate['best_fps']:.2f}, {rate['frames']} frames)")
+        print(f"  {case:72s} {rate['median_fps']:8.2f} frames/s (best {rate['best_fps']:.2f}, {rate['frames']} frames)")
     pipe.close()
+    fused_pipe.close()
     corner_pipe.close()
     rate = {row["case"]: row["median_fps"] for row in result["rows"]}
     sync = rate["synchronous: host work, then pipe.compute (waits)"]
@@ -268,6 +292,15 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
         result[f"{case} / pipe.compute"] = rate[case] / sync
         result[f"{case} / vertex_normals"] = rate[case] / sync_api
         print(f"  {case}: {rate[case] / sync:.2f}x pipe.compute loop, {rate[case] / sync_api:.2f}x vertex_normals loop")
+    # the cluster layout's gain over the fused one, per call and in the pipeline (same run)
+    for case in (
+        "synchronous, frames precomputed (normals only)",
+        "NormalsPipeline.map, frames precomputed (normals only)",
+        "NormalsPipeline.map: host work overlapped",
+    ):
+        gain = rate[case] / rate[FUSED + case]
+        result[f"clusters / fused: {case}"] = gain
+        print(f"  clusters over fused, {case}: {gain:.2f}x")
     result["timeline"] = timeline(deform, topology, 12, out / f"pipeline_timeline_{label}.png")
     result["timeline_no_copy"] = timeline(
         deform, topology, 12, out / f"pipeline_timeline_{label}_no_copy.png", copy=False

@@ -115,6 +115,12 @@ class NormalsPipeline:
     crease_angle : None (default: smooth vertex normals, (V, 3) per frame)
         or degrees in [0, 180] (corner normals, (F, 3, 3) per frame)
     rule : "cone" or "fan", with crease_angle
+    method : vertex normals of a Topology on OpenCL only, as for
+        ``vertex_normals``: "auto" (default) or "clusters" (the Topology's
+        cluster layout, built at the first frame), "fused" or "gather"
+        (per-vertex layouts that need no build from positions); every other
+        pipeline takes "auto".  Each method gives the bits of the one-call
+        API with the same method
     queue : pyopencl.CommandQueue, optional (default device otherwise); an
         in-order queue, which the pipeline uses for all its work
     backend : "opencl" (default) or "numpy" (the float64 specification,
@@ -136,6 +142,7 @@ class NormalsPipeline:
         weighting: str = "area",
         crease_angle: float | None = None,
         rule: str = "cone",
+        method: str = "auto",
         queue=None,
         backend: str = "opencl",
     ):
@@ -149,6 +156,7 @@ class NormalsPipeline:
         self.rule = validate.rule(rule)
         self.crease_angle = None if crease_angle is None else validate.crease_angle(crease_angle)
         self.backend = validate.backend(backend)
+        self.method = _pipeline_method(validate.method(method), is_grid or self.crease_angle is not None)
         if is_grid:
             self.frame_shape, self.shape = topology.frame_shape, (*topology.shape, 3)
         else:
@@ -161,7 +169,7 @@ class NormalsPipeline:
         else:
             from .backends.opencl.pipeline import Frames
 
-            self._frames = Frames(topology, self.frame_shape, self.shape, queue=queue, **options)
+            self._frames = Frames(topology, self.frame_shape, self.shape, queue=queue, method=self.method, **options)
             self.queue = self._frames.queue
         self._closed = False
         self._lock = threading.Lock()  # one frame enqueued at a time: the slots are used in turn
@@ -260,7 +268,8 @@ class NormalsPipeline:
         kind = "vertex" if self.crease_angle is None else f"corner, {self.crease_angle} deg, {self.rule}"
         state = ", closed" if self._closed else ""
         backend = "" if self.backend == "opencl" else f", backend={self.backend!r}"
-        return f"NormalsPipeline({self.topology!r}, {kind}, {self.weighting}{backend}{state})"
+        method = "" if self.method == "clusters" else f", method={self.method!r}"
+        return f"NormalsPipeline({self.topology!r}, {kind}, {self.weighting}{method}{backend}{state})"
 
     def _output(self, out):
         if isinstance(out, np.ndarray):
@@ -270,6 +279,21 @@ class NormalsPipeline:
         if out == "device" and self.backend == "numpy":
             raise ValueError('out="device" needs backend="opencl"')
         return out
+
+
+def _pipeline_method(method: str, fixed: bool) -> str:
+    """The method a pipeline runs: "clusters" for "auto"; ValueError for one
+    it cannot run (a grid's or corner normals' kernels have no choice; the
+    stream method reads raw faces, not a Topology)."""
+    if method == "auto":
+        return "clusters"
+    if fixed:
+        raise ValueError(f"method applies to the vertex normals of a Topology only; found {method!r}")
+    if method == "stream":
+        raise ValueError(
+            "a pipeline runs on a Topology's layout: method must be 'auto', 'clusters', 'fused' or 'gather'"
+        )
+    return method
 
 
 def _batch(frames, topology, queue, backend, out, **options) -> np.ndarray:
@@ -310,10 +334,9 @@ def vertex_normals_batch(
 
     Returns
     -------
-    (T, V, 3) float32 ((T, H, W, 3) for a Grid).  Each frame is one pass of
-    the fused kernel (one launch, plus one for vertices with more than 6
-    faces) or of the grid kernels, double-buffered and written straight into
-    the result.
+    (T, V, 3) float32 ((T, H, W, 3) for a Grid).  Each frame runs the
+    cluster kernels (the layout built at the first frame) or the grid
+    kernels, double-buffered and written straight into the result.
     """
     return _batch(frames, topology, queue, backend, out, weighting=weighting)
 

@@ -278,3 +278,35 @@ def test_constructor_checks(queue):
     with pytest.raises(ValueError, match="crease_angle must be in"):
         clnormals.NormalsPipeline(topology, crease_angle=-5)
     assert specification.vertex_normals(base, faces).shape == (len(base), 3)
+
+
+@pytest.mark.parametrize("method", ["fused", "gather", "clusters"])
+def test_each_method_gives_the_bits_of_the_one_call_api_with_that_method(method, queue):
+    base, faces = procedural_mesh(4000, seed=15)
+    topology = clnormals.Topology(faces, len(base))
+    frames = list(deforming_frames(base, faces, 4, seed=3))
+    with clnormals.NormalsPipeline(topology, weighting="angle", method=method, queue=queue) as pipe:
+        assert pipe.method == method
+        for frame, normals in zip(frames, pipe.map(frames), strict=True):
+            assert_matches_reference(normals, frame, faces, "angle")
+            expected = clnormals.vertex_normals(frame, topology, weighting="angle", method=method, queue=queue)
+            assert np.array_equal(normals, expected)
+    # only the cluster method builds a layout from the frames' positions
+    from clnormals.backends.opencl.device_topology import constants_of
+
+    built = constants_of(topology, queue.context).clusters() is not None
+    assert built == (method == "clusters")
+
+
+def test_method_checks(queue):
+    base, faces = procedural_mesh(100, seed=16)
+    topology = clnormals.Topology(faces, len(base))
+    assert clnormals.NormalsPipeline(topology, queue=queue).method == "clusters"
+    with pytest.raises(ValueError, match="method must be one of"):
+        clnormals.NormalsPipeline(topology, method="slots")
+    with pytest.raises(ValueError, match="method must be 'auto', 'clusters', 'fused' or 'gather'"):
+        clnormals.NormalsPipeline(topology, method="stream")
+    with pytest.raises(ValueError, match="vertex normals of a Topology only"):
+        clnormals.NormalsPipeline(topology, crease_angle=30.0, method="fused")
+    with pytest.raises(ValueError, match="vertex normals of a Topology only"):
+        clnormals.NormalsPipeline(clnormals.Grid((4, 5)), method="gather")

@@ -56,16 +56,17 @@ class Frames:
     ----------
     topology : Topology or Grid
     frame_shape, shape : a frame's and a result's shape
-    options : weighting, crease_angle (None: vertex normals), rule; validated
+    options : weighting, crease_angle (None: vertex normals), rule, method
+        ("clusters", "fused" or "gather": how vertex normals are computed); validated
     queue : in-order pyopencl.CommandQueue, or None for the default one
     """
 
-    def __init__(self, topology: Topology | Grid, frame_shape, shape, *, weighting, crease_angle, rule, queue):
+    def __init__(self, topology: Topology | Grid, frame_shape, shape, *, weighting, crease_angle, rule, method, queue):
         self.queue = queue if queue is not None else default_queue()
         if self.queue.properties & cl.command_queue_properties.OUT_OF_ORDER_EXEC_MODE_ENABLE:
             raise ValueError("queue must be in-order: the pipeline orders its frames by the queue")
         self.topology, self.frame_shape, self.shape = topology, frame_shape, shape
-        self.weighting, self.crease_angle, self.rule = weighting, crease_angle, rule
+        self.weighting, self.crease_angle, self.rule, self.method = weighting, crease_angle, rule, method
         self.spacing = topology.spacing if isinstance(topology, Grid) else None
         # the topology's constants are shared with every other caller; the
         # workspace (scratch) is this pipeline's own
@@ -132,16 +133,19 @@ class Frames:
             grid = self.topology if spacing is None else self.topology.with_spacing(spacing)
             return enqueue_grid_normals(queue, grid, positions, normals, **options)
         if self.crease_angle is None:
-            return enqueue_vertex_normals(queue, self.workspace, positions, normals, method="clusters", **options)
+            return enqueue_vertex_normals(queue, self.workspace, positions, normals, method=self.method, **options)
         return enqueue_corner_normals(
             queue, self.workspace, positions, normals, crease_angle=self.crease_angle, rule=self.rule, **options
         )
 
     def _needs_clusters(self) -> bool:
-        """Vertex normals of a Topology, and corner normals of one without
-        internal reordering, run on its cluster layout, built at the first
-        frame (its positions give the locality order)."""
+        """Vertex normals of a Topology with method "clusters", and corner
+        normals of one without internal reordering, run on its cluster
+        layout, built at the first frame (its positions give the locality
+        order)."""
         if self.workspace is None or (self.crease_angle is not None and self.topology.is_reordered):
+            return False
+        if self.crease_angle is None and self.method != "clusters":
             return False
         return self.workspace.constants.clusters() is None
 
