@@ -243,15 +243,17 @@ def call_overhead(queue, rounds: int) -> dict:
     }
     seconds = interleaved_seconds(calls, rounds, {name: _twice(fn) for name, (fn, _) in calls.items()})
     result = {name: 1e3 * statistics.median(values) for name, values in seconds.items()}
-    # back to back, as in a loop over frames: PoCL's worker threads stay awake between calls
-    # (the rounds above collect garbage before each call, and the threads fall asleep)
-    back_to_back = []
-    for _ in range(5):
-        t0 = time.perf_counter()
-        for _ in range(200):
-            call()
-        back_to_back.append((time.perf_counter() - t0) / 200)
-    result["  the same, 200 calls back to back, per call"] = 1e3 * statistics.median(back_to_back)
+    # back to back, as in a loop over frames: PoCL's worker threads stay awake
+    # between calls and the code stays in cache (the rounds above collect
+    # garbage before each call, and the threads fall asleep)
+    for name, (fn, _) in calls.items():
+        per_call = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for _ in range(200):
+                fn()
+            per_call.append((time.perf_counter() - t0) / 200)
+        result[f"{name}, 200 calls back to back, per call"] = 1e3 * statistics.median(per_call)
     return result
 
 

@@ -5,7 +5,9 @@ On a device that shares host memory (PoCL, integrated GPUs) host arrays are
 wrapped with USE_HOST_PTR instead of copied; measured on PoCL here, mapping
 such a buffer costs ~0.1 ms at any size while copying 27 MB costs ~2-3 ms.
 The one-shot calls and NormalsPipeline use the same two helpers for that:
-``upload`` for positions in and ``HostOutput`` for results out.
+``upload`` for positions in and ``HostOutput`` for results out.  A small
+result is copied back even there: one read command costs less than a map
+and its unmap (SMALL_RESULT_BYTES).
 """
 
 from __future__ import annotations
@@ -29,6 +31,12 @@ LOCAL_SIZE = 64
 """Work-items per group: a multiple of every GPU's SIMD width (32 or 64);
 on PoCL it measured 1.5-2x faster than letting the driver choose (None).
 The kernels work with any local size; this is only the host's choice."""
+
+SMALL_RESULT_BYTES = 256 * 1024
+"""Results up to this size go back through a device buffer and one read,
+not a map of the host array: measured on PoCL here, a 1,024-vertex call took
+0.11-0.14 ms that way against 0.17-0.18 with the map and unmap, still
+0.38 against 0.43 ms at 16k vertices, and the two tied at 36k (432 KB)."""
 
 launch_lock = threading.Lock()
 """Kernel objects are shared by every caller: setting a kernel's arguments
@@ -222,17 +230,18 @@ class HostOutput:
     """A host array and the device buffer kernels write it through.
 
     On a device that shares host memory the kernels write the array itself,
-    and a map after them makes it visible; elsewhere the result is copied
-    back.  ``finish`` does that without waiting (the pipeline), ``fetch``
-    waits (a one-shot call: a pipeline of depth one).  Not poisoned here:
-    the enqueue function that writes a buffer poisons it.
+    and a map after them makes it visible; elsewhere, and for a result of
+    at most SMALL_RESULT_BYTES, the result is copied back.  ``finish`` does
+    that without waiting (the pipeline), ``fetch`` waits (a one-shot call:
+    a pipeline of depth one).  Not poisoned here: the enqueue function that
+    writes a buffer poisons it.
     """
 
     def __init__(self, queue: cl.CommandQueue, array: np.ndarray):
         """``array``: C-contiguous, every element written by the kernels."""
         self.queue = queue
         self.array = array
-        self.zero_copy = shares_host_memory(queue.device)
+        self.zero_copy = shares_host_memory(queue.device) and array.nbytes > SMALL_RESULT_BYTES
         flags = cl.mem_flags.READ_WRITE  # some kernels finish rows in a second pass
         self.empty = array.nbytes == 0
         if self.empty:  # nothing to hand over; a valid kernel argument all the same
