@@ -16,16 +16,19 @@
  * then walks a cluster's rows in order, with arithmetic and a private hash
  * table alone; pack_clusters compacts the slots of the clusters that fit.
  *
- * Defines: CLN_TABLE, the most table entries (<= 256: local ids are 8-bit);
+ * Defines: CLN_TABLE, the most table entries (<= 1024: local ids are 10-bit);
  * CLN_TRIANGLES, the most triangles of a cluster (<= 16384: entries keep a
  * triangle id in 14 bits); CLN_HASH, the hash table's size, a power of two
  * >= 2 * CLN_TABLE.
  */
 #ifndef CLN_TABLE
-#error "define CLN_TABLE (the most table entries, <= 256)"
+#error "define CLN_TABLE (the most table entries, <= 1024)"
 #endif
 #ifndef CLN_TRIANGLES
 #error "define CLN_TRIANGLES (the most triangles of a cluster)"
+#endif
+#if CLN_TABLE > 1024
+#error "CLN_TABLE must be <= 1024 (10-bit local ids)"
 #endif
 #ifndef CLN_HASH
 #error "define CLN_HASH (hash table size, a power of two >= 2 * CLN_TABLE)"
@@ -101,7 +104,7 @@ __kernel void walk_entries(__global const int *faces, __global const int2 *rows,
 /* The local id of halo vertex p (a sequence index): found in the hash
  * table, or given the next id (*n_table, incremented), and the vertex
  * stored at table[id].  Returns -1 when the table is full. */
-CLN_INLINE int cln_halo_id(int p, int *keys, uchar *ids, int *n_table, __global int *table,
+CLN_INLINE int cln_halo_id(int p, int *keys, ushort *ids, int *n_table, __global int *table,
                            __global const int *sequence)
 {
     uint slot = ((uint)p * 2654435761u) & (CLN_HASH - 1);
@@ -114,7 +117,7 @@ CLN_INLINE int cln_halo_id(int p, int *keys, uchar *ids, int *n_table, __global 
         return -1;
     int id = (*n_table)++;
     keys[slot] = p;
-    ids[slot] = (uchar)id;
+    ids[slot] = (ushort)id;
     table[id] = sequence[p];
     return id;
 }
@@ -148,7 +151,7 @@ CLN_INLINE long cln_walk_key(int p, int j, int start, int end)
  *          table          (n_clusters * CLN_TABLE) int, slot c: internal
  *                         vertex ids, owned then halo
  *          triangles      (n_clusters * CLN_TRIANGLES) uint, slot c: local
- *                         ids of corners 0, 1, 2 in bits 0-7, 8-15, 16-23
+ *                         ids of corners 0, 1, 2 in bits 0-9, 10-19, 20-29
  *          entries        (3F,) ushort, by walk index: t << 2 | k, the
  *                         local triangle t and the corner k of that triangle
  *                         at the vertex (final only for a cluster that fits)
@@ -166,7 +169,7 @@ __kernel void build_clusters(__global const int2 *ranges, __global const int *se
     __global int *own_table = table + (size_t)c * CLN_TABLE;
     __global uint *own_triangles = triangles + (size_t)c * CLN_TRIANGLES;
     int keys[CLN_HASH];
-    uchar ids[CLN_HASH];
+    ushort ids[CLN_HASH];
     for (int s = 0; s < CLN_HASH; ++s)
         keys[s] = -1;
     int n_table = end - start, n_triangles = 0;
@@ -198,7 +201,7 @@ __kernel void build_clusters(__global const int2 *ranges, __global const int *se
                              ? p[j] - start
                              : cln_halo_id(p[j], keys, ids, &n_table, own_table, sequence);
                 fits = id >= 0;
-                packed |= (uint)id << (8 * j);
+                packed |= (uint)id << (10 * j);
             }
             own_triangles[n_triangles] = packed;
             entries[e] = (ushort)((n_triangles << 2) | k);

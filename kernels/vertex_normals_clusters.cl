@@ -35,7 +35,10 @@
 #error "define CLN_WEIGHTING (0 uniform, 1 area, 2 angle, 3 max)"
 #endif
 #ifndef CLN_TABLE
-#error "define CLN_TABLE (the most table entries of a cluster, <= 256)"
+#error "define CLN_TABLE (the most table entries of a cluster, <= 1024)"
+#endif
+#if CLN_TABLE > 1024
+#error "CLN_TABLE must be <= 1024 (10-bit local ids)"
 #endif
 #ifndef CLN_TRIANGLES
 #error "define CLN_TRIANGLES (the most triangles of a cluster)"
@@ -309,7 +312,7 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
 {
     int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7) + t8;
     uint8 packed = lane < n_triangles ? vload8(0, triangles + t8) : (uint8)(0u); /* local id 0 past the end */
-    uint8 i0 = packed & 255u, i1 = (packed >> 8) & 255u, i2 = (packed >> 16) & 255u;
+    uint8 i0 = packed & 1023u, i1 = (packed >> 10) & 1023u, i2 = (packed >> 20) & 1023u;
 #define CLN_GATHER8(a, i) (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7])
     float8 x0 = CLN_GATHER8(px, i0), y0 = CLN_GATHER8(py, i0), z0 = CLN_GATHER8(pz, i0);
     float8 x1 = CLN_GATHER8(px, i1), y1 = CLN_GATHER8(py, i1), z1 = CLN_GATHER8(pz, i1);
@@ -422,7 +425,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
 #else
     for (int t = l; t < n_triangles; t += group) {
         uint packed = triangles[triangle_start + t];
-        uint i0 = packed & 255u, i1 = (packed >> 8) & 255u, i2 = (packed >> 16) & 255u;
+        uint i0 = packed & 1023u, i1 = (packed >> 10) & 1023u, i2 = (packed >> 20) & 1023u;
         float3 p0 = (float3)(px[i0], py[i0], pz[i0]), p1 = (float3)(px[i1], py[i1], pz[i1]),
                p2 = (float3)(px[i2], py[i2], pz[i2]);
         float x, y, z;
@@ -516,7 +519,7 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
  *          table             caller vertex ids: a cluster's owned vertices,
  *                            then its halo (<= CLN_TABLE per cluster)
  *          triangle_offsets  (n_clusters + 1,) int (<= CLN_TRIANGLES each)
- *          triangles         (uint) three 8-bit local corner ids, and 8
+ *          triangles         (uint) three 10-bit local corner ids, and 8
  *                            more past the last cluster's (CLN_LANES 8
  *                            reads up to 7 past a cluster's end)
  *          entry_offsets     (V + 1,) int, by sequence index

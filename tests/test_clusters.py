@@ -54,6 +54,7 @@ def _check_layout(queue, vertices, faces, reorder=None, group=None):
     group = group or clusters.group_size(queue.context, "area")
     layout = clusters.build(queue, topology, vertices, group)
     a = _layout_arrays(queue, layout, len(vertices))
+    bounds = clusters.limits(queue.device)
     faces_at = [[] for _ in range(len(vertices))]  # (face, corner) of each vertex, caller ids, face order
     for f, face in enumerate(faces):
         for k, v in enumerate(face):
@@ -64,10 +65,10 @@ def _check_layout(queue, vertices, faces, reorder=None, group=None):
         owned = end - start
         assert 1 <= owned <= group
         table = a["table"][a["table_offsets"][c] : a["table_offsets"][c + 1]]
-        assert owned <= table.size <= clusters.TABLE and np.unique(table).size == table.size
+        assert owned <= table.size <= bounds.table and np.unique(table).size == table.size
         triangles = a["triangles"][a["triangle_offsets"][c] : a["triangle_offsets"][c + 1]]
-        assert triangles.size <= clusters.TRIANGLES and np.all(triangles >> 24 == 0)
-        corners = np.stack([(triangles >> (8 * j)) & 255 for j in range(3)], axis=1).astype(np.int64)
+        assert triangles.size <= bounds.triangles and np.all(triangles >> 30 == 0)
+        corners = np.stack([(triangles >> (10 * j)) & 1023 for j in range(3)], axis=1).astype(np.int64)
         assert np.all(corners < table.size)
         cluster_faces = table[corners]
         # the triangles are exactly the distinct faces touching an owned vertex, corners in order
@@ -202,6 +203,42 @@ def test_results_do_not_depend_on_the_cut(weighting, queue):
         )
     assert all(np.array_equal(results[0], r) for r in results[1:])
     assert_matches_reference(results[0], vertices, faces, weighting)
+
+
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_both_limits_give_the_same_bits(weighting, queue, monkeypatch):
+    """A device with less local memory gets SMALL clusters (limits): a
+    valid layout of smaller clusters, and every bit of the LARGE one's
+    vertex and corner normals."""
+    mesh = load_real_mesh("spot.obj") if "spot.obj" in REAL_MESHES else trimesh.creation.icosphere(subdivisions=4)
+    vertices, faces = np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int32)
+    results, n_clusters = [], []
+    for bounds in (clusters.LARGE, clusters.SMALL):
+        monkeypatch.setattr(clusters, "limits", lambda device, bounds=bounds: bounds)
+        layout = _check_layout(queue, vertices, faces)
+        assert layout.group <= bounds.group  # a device may allow fewer
+        n_clusters.append(layout.n_clusters)
+        topology = clnormals.Topology(faces, len(vertices))
+        normals = clnormals.vertex_normals(vertices, topology, weighting=weighting, method="clusters", queue=queue)
+        corners = [
+            clnormals.corner_normals(vertices, topology, crease_angle=30.0, weighting=weighting, rule=rule, queue=queue)
+            for rule in clnormals.RULES
+        ]
+        results.append((normals, *corners))
+    assert n_clusters[1] > n_clusters[0]  # SMALL's clusters are smaller
+    assert all(np.array_equal(a, b) for a, b in zip(*results, strict=True))
+    assert_matches_reference(results[0][0], vertices, faces, weighting)
+
+
+def test_limits_follow_the_devices_local_memory():
+    class Device:
+        def __init__(self, local_mem_size):
+            self.local_mem_size = local_mem_size
+
+    assert clusters.limits(Device(48 * 1024)) == clusters.LARGE
+    assert clusters.limits(Device(32 * 1024)) == clusters.SMALL
+    assert clusters.LARGE.local_bytes < 40 * 1024 and clusters.SMALL.local_bytes <= 32 * 1024
+    assert clusters.LARGE.hash >= 2 * clusters.LARGE.table and clusters.LARGE.table <= 1024
 
 
 @pytest.mark.parametrize("reorder", [None, "rcm"])

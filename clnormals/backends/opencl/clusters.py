@@ -3,7 +3,7 @@ kernels/vertex_normals_clusters.cl; docs/algorithms.md, "Clusters").
 
 A cluster is up to ``group`` vertices that sit together in space (a range
 of their Morton order) with the triangles touching them and a table of the
-vertices those triangles use (<= TABLE, so 8-bit local ids).  One
+vertices those triangles use (<= the device's Limits.table, so 10-bit local ids).  One
 work-group per cluster gathers the table's positions into local memory
 once, computes each triangle's terms once, and sums them per owned vertex
 in the vertex's CSR order; the few vertices whose 1-ring alone passes the
@@ -33,16 +33,48 @@ from . import buffers, topology_build
 from .programs import kernels
 from .topology_build import exclusive_scan
 
-TABLE = 256
-"""Most vertices a cluster's triangles may touch: local ids are 8-bit."""
-TRIANGLES = 512
-"""Most triangles of a cluster (local memory: 12 B each, 24 B for the
-angle and max weightings, so ~15 KB a group with the table)."""
-HASH = 512
-"""The build's private hash table of halo vertices (a power of two >= 2 TABLE)."""
-GROUP = 128
-"""Preferred owned vertices per cluster (the work-group size); measured
-against 64 in ../shared/notes/clusters-prototype.md."""
+
+@dataclass(frozen=True)
+class Limits:
+    """A cluster's limits on one device, compiled into its kernels."""
+
+    group: int
+    """Preferred owned vertices per cluster (the GPU form's work-group size)."""
+    table: int
+    """Most vertices a cluster's triangles may touch (local ids are 10-bit: <= 1024)."""
+    triangles: int
+    """Most triangles of a cluster."""
+
+    @property
+    def hash(self) -> int:
+        """The build's private hash table of halo vertices (a power of two >= 2 table)."""
+        return 2 * self.table
+
+    @property
+    def local_bytes(self) -> int:
+        """A work-group's local arrays with the angle and max weightings:
+        4 B per table entry and coordinate, 16 B per triangle's term, 12 B
+        per triangle's corner weights (the other weightings: 28 B less)."""
+        return 12 * self.table + 28 * self.triangles
+
+
+LARGE = Limits(group=256, table=512, triangles=1024)
+"""Measured on PoCL here (2.22M vertices, kernel alone, paired, the same
+bits): area 36.5 -> 34.2 ms and angle 56.8 -> 50.4 against SMALL, from 1.60
+to 1.43 table entries per vertex (halo gathers) and 1.29 to 1.21 triangles
+per face (cross products computed twice); a group of 384 or 512 gained no
+more.  Its weighted kernels take 34 KB of local memory."""
+SMALL = Limits(group=128, table=256, triangles=512)
+"""For a device with less local memory than LARGE needs with room to spare
+(OpenCL guarantees 32 KB); ~17 KB a group."""
+
+
+def limits(device: cl.Device) -> Limits:
+    """The cluster limits for ``device``: LARGE where 48 KB of local memory
+    or more leaves it room, else SMALL."""
+    return LARGE if device.local_mem_size >= 48 * 1024 else SMALL
+
+
 TRIANGLE_PAD = 8
 """Entries past the last cluster's triangles: the CPU form of the kernels
 reads 8 at a time (CLN_LANES)."""
@@ -62,7 +94,7 @@ class ClusterLayout:
     ranges : (C, 2) int32, each cluster's owned [start, end) in the sequence
     table_offsets, triangle_offsets : (C + 1,) int32
     table : caller vertex ids, a cluster's owned vertices then its halo
-    triangles : uint32, three 8-bit local corner ids per triangle (and
+    triangles : uint32, three 10-bit local corner ids per triangle (and
         TRIANGLE_PAD entries after the last, never used)
     entry_offsets : (V + 1,) int32 by sequence index; entries uint16
     listed* : the vertices no cluster takes, with their faces in caller ids
@@ -76,8 +108,11 @@ class ClusterLayout:
 
 
 def _build_program(context: cl.Context) -> dict[str, cl.Kernel]:
-    """The kernels of cluster_build.cl, built with this module's limits."""
-    return kernels(context, "cluster_build.cl", CLN_TABLE=TABLE, CLN_TRIANGLES=TRIANGLES, CLN_HASH=HASH)
+    """The kernels of cluster_build.cl, built with the device's limits."""
+    bounds = limits(context.devices[0])
+    return kernels(
+        context, "cluster_build.cl", CLN_TABLE=bounds.table, CLN_TRIANGLES=bounds.triangles, CLN_HASH=bounds.hash
+    )
 
 
 BOX_SAMPLE = 65536
@@ -186,6 +221,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     context = queue.context
     n_vertices = topology.n_vertices
     program = _build_program(context)
+    bounds = limits(context.devices[0])
     internal_positions = positions[topology.order] if topology.is_reordered else positions
     sort_keys = enqueue_morton_keys(queue, internal_positions)
     corners = _corner_slots(queue, topology)  # on the device while the host sorts the keys
@@ -209,10 +245,11 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         n = len(candidates)
         sizes = _output(queue, np.empty((n, 2), np.int32))
         in_spares = spare if not rounds else None  # later rounds hold a few cut clusters
-        table = _scratch(context, in_spares, "cluster_table_slots", 4 * n * TABLE)
-        triangles = _scratch(context, in_spares, "cluster_triangle_slots", 4 * n * TRIANGLES)
-        buffers.poison(queue, table, 4 * n * TABLE)  # the tests' NaN bits: a slot the pack reads unwritten shows
-        buffers.poison(queue, triangles, 4 * n * TRIANGLES)
+        table = _scratch(context, in_spares, "cluster_table_slots", 4 * n * bounds.table)
+        triangles = _scratch(context, in_spares, "cluster_triangle_slots", 4 * n * bounds.triangles)
+        # the tests' NaN bits: a slot the pack reads unwritten shows
+        buffers.poison(queue, table, 4 * n * bounds.table)
+        buffers.poison(queue, triangles, 4 * n * bounds.triangles)
         built = buffers.launch(
             program["build_clusters"],
             queue,
@@ -407,12 +444,13 @@ def _output(queue: cl.CommandQueue, array: np.ndarray) -> buffers.HostOutput:
 def _program(
     context: cl.Context, weighting: str, packed_positions: bool = True, **defines: int
 ) -> dict[str, cl.Kernel]:
+    bounds = limits(context.devices[0])
     return kernels(
         context,
         "vertex_normals_clusters.cl",
         CLN_WEIGHTING=WEIGHTINGS.index(weighting),
-        CLN_TABLE=TABLE,
-        CLN_TRIANGLES=TRIANGLES,
+        CLN_TABLE=bounds.table,
+        CLN_TRIANGLES=bounds.triangles,
         CLN_PACKED_POSITIONS=int(packed_positions),
         CLN_LANES=lanes(context.devices[0]),
         **defines,
@@ -433,21 +471,24 @@ def _cluster_arguments(layout: ClusterLayout) -> tuple[cl.Buffer, ...]:
 def _group_shape(device: cl.Device, layout: ClusterLayout) -> tuple[tuple[int], tuple[int]]:
     """The cluster kernels' (global size, local size) on ``device``: one
     work-group per cluster, of ``layout.group`` work-items (one per owned
-    vertex), or in the CPU form TRIANGLES // 8, the fewest that take a
+    vertex), or in the CPU form triangles // 8, the fewest that take a
     group's terms in one pass (each work-item takes 8 triangles and 8
     vertices; fewer idle work-items a group measured ~3% faster in file
     order, ~9% with the vertices shuffled, than ``layout.group``)."""
-    local = max(TRIANGLES // 8, -(-layout.group // 8)) if lanes(device) == 8 else layout.group
+    local = max(limits(device).triangles // 8, -(-layout.group // 8)) if lanes(device) == 8 else layout.group
     return (layout.n_clusters * local,), (local,)
 
 
 def group_size(context: cl.Context, weighting: str) -> int:
-    """Owned vertices per cluster on ``context``'s device: GROUP, or the
-    largest power of two the kernel and device allow below it."""
+    """Owned vertices per cluster on ``context``'s device: its limits'
+    group, or the largest power of two the kernel and device allow below it."""
+    device = context.devices[0]
     kernel = _program(context, weighting)["vertex_normals_clusters"]
-    size = buffers.fitting_local_size(kernel, context.devices[0], GROUP)
-    if lanes(context.devices[0]) == 8 and 8 * size < TRIANGLES:  # the CPU form takes a group's terms in one pass
-        raise RuntimeError(f"the cluster kernels need {TRIANGLES // 8}+ work-items a group on a CPU; found {size}")
+    bounds = limits(device)
+    size = buffers.fitting_local_size(kernel, device, bounds.group)
+    if lanes(device) == 8 and 8 * size < bounds.triangles:  # the CPU form takes a group's terms in one pass
+        needed = bounds.triangles // 8
+        raise RuntimeError(f"the cluster kernels need {needed}+ work-items a group on a CPU; found {size}")
     return size
 
 
