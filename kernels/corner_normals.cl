@@ -43,8 +43,10 @@
  * adjacency, so the host passes nothing in its place). */
 #if CLN_FAN
 #define CLN_FAN_PARAMETER(declaration) declaration,
+#define CLN_FAN_ARGUMENT(name) name,
 #else
 #define CLN_FAN_PARAMETER(declaration)
+#define CLN_FAN_ARGUMENT(name)
 #endif
 #ifndef CLN_FACE_ORDER
 #error "define CLN_FACE_ORDER (1: output rows through face_order, 0: identity)"
@@ -230,34 +232,14 @@ CLN_INLINE void cln_store_slots(int chosen, int begin, int degree, __global cons
     }
 }
 
-/* Stage 1b: corner_normals_crease -- the corners of the vertices that
- * stage 1 marked CLN_PER_SLOT, by the exact pairwise rule, written to
- * their output rows (it returns at once for the other vertices).
- * One work-item per internal vertex v (global size may exceed n_vertices).
- * inputs   positions, slots, slot_links   as for stage 1
- *          csr_offsets  (V + 1,) int, csr_corners (3F,) int: the CSR, whose
- *                       row order is the slot order
- *          face_order   (F,) int, caller face of internal face f (CLN_FACE_ORDER)
- *          kinds        from stage 1
- *          n_slots      CLN_SLOTS (see the cone rule's loop)
- * outputs  normals      (3F * 3) float, the rows of CLN_PER_SLOT vertices' corners
- */
-__kernel void corner_normals_crease(CLN_POSITIONS positions,
-                                    __global const int *slots,
-                                    CLN_FAN_PARAMETER(__global const int *slot_links)
-                                    __global const int *csr_offsets,
-                                    __global const int *csr_corners,
-                                    __global const int *face_order,
-                                    __global const uchar *kinds,
-                                    // outputs
-                                    __global float *normals,
-                                    const float threshold,
-                                    const int n_slots,
-                                    const int n_vertices)
+/* The corners of vertex v, which stage 1 marked CLN_PER_SLOT, by the exact
+ * pairwise rule, written to their output rows (corner_normals_crease). */
+CLN_INLINE void cln_crease_vertex(int v, CLN_POSITIONS positions, __global const int *slots,
+                                  CLN_FAN_PARAMETER(__global const int *slot_links)
+                                  __global const int *csr_offsets, __global const int *csr_corners,
+                                  __global const int *face_order, __global float *normals, const float threshold,
+                                  const int n_slots, const int n_vertices)
 {
-    int v = get_global_id(0);
-    if (v >= n_vertices || kinds[v] != CLN_PER_SLOT)
-        return;
     CLN_SLOT_TERMS
     int chosen = 0; /* bit (s, t): t is in s's set (and s in t's) */
 #if !CLN_FAN
@@ -307,6 +289,42 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
     int begin = csr_offsets[v];
     cln_store_slots(chosen, begin, csr_offsets[v + 1] - begin, csr_corners, face_order, ux, uy, uz, nx, ny, nz, tx, ty,
                     tz, normals);
+}
+
+/* Stage 1b: corner_normals_crease -- the corners of the vertices that
+ * stage 1 marked CLN_PER_SLOT (cln_crease_vertex), each work-item looking
+ * through the kinds of `span` consecutive vertices: ~1% of vertices need
+ * it, and a CPU runs one work-item per vertex at a few ns each even when
+ * it returns at once (span 1 elsewhere: one work-item per vertex).
+ * One work-item per span internal vertices (global size may exceed that).
+ * inputs   positions, slots, slot_links   as for stage 1
+ *          csr_offsets  (V + 1,) int, csr_corners (3F,) int: the CSR, whose
+ *                       row order is the slot order
+ *          face_order   (F,) int, caller face of internal face f (CLN_FACE_ORDER)
+ *          kinds        from stage 1
+ *          n_slots      CLN_SLOTS (see the cone rule's loop)
+ * outputs  normals      (3F * 3) float, the rows of CLN_PER_SLOT vertices' corners
+ */
+__kernel void corner_normals_crease(CLN_POSITIONS positions,
+                                    __global const int *slots,
+                                    CLN_FAN_PARAMETER(__global const int *slot_links)
+                                    __global const int *csr_offsets,
+                                    __global const int *csr_corners,
+                                    __global const int *face_order,
+                                    __global const uchar *kinds,
+                                    // outputs
+                                    __global float *normals,
+                                    const float threshold,
+                                    const int n_slots,
+                                    const int span,
+                                    const int n_vertices)
+{
+    int first = (int)get_global_id(0) * span;
+    int last = first < n_vertices - span ? first + span : n_vertices;
+    for (int v = first; v < last; ++v)
+        if (kinds[v] == CLN_PER_SLOT)
+            cln_crease_vertex(v, positions, slots, CLN_FAN_ARGUMENT(slot_links) csr_offsets, csr_corners, face_order,
+                              normals, threshold, n_slots, n_vertices);
 }
 
 /* Stage 2: corner_normals_scatter -- stage 1's m to every corner, in

@@ -289,6 +289,28 @@ def test_same_input_gives_the_same_bits(rule, queue):
     assert np.array_equal(first, second)
 
 
+@pytest.mark.parametrize("reorder", [None, "rcm"])
+@pytest.mark.parametrize("rule", RULES)
+def test_every_crease_vertex_is_written_whatever_the_span(rule, reorder, queue, monkeypatch):
+    """corner_normals_crease looks through CREASE_SPAN_CPU vertices a
+    work-item on a CPU: spans that do and do not divide V (the last
+    work-item's part short) write every crease vertex's rows, with the bits
+    of one work-item per vertex."""
+    from clnormals.backends.opencl import corner_normals as opencl_corner_normals
+
+    vertices, faces = procedural_mesh(3001, seed=12)
+    results = []
+    for span in (1, 7, 64, 4096):
+        monkeypatch.setattr(opencl_corner_normals, "CREASE_SPAN_CPU", span)
+        normals = opencl_corners(vertices, faces, 20.0, "area", rule, reorder, queue)
+        assert_corners_match_reference(normals, vertices, faces, 20.0, "area", rule)
+        results.append(normals)
+    assert all(np.array_equal(results[0], r) for r in results[1:])
+    # the mesh has crease vertices at all: their corners differ from the smooth normal
+    smooth = clnormals.vertex_normals(vertices, faces, queue=queue)[faces]
+    assert np.mean(angles_deg(results[0].reshape(-1, 3), smooth.reshape(-1, 3)) > 1.0) > 0.01
+
+
 @pytest.mark.parametrize("rule", RULES)
 def test_face_order_independence(rule, queue):
     vertices, faces = procedural_mesh(3000, seed=11)

@@ -48,6 +48,17 @@ HALF_ANGLE_MARGIN = 1e-5
 (see corner_normals_fused in kernels/corner_normals.cl)."""
 
 
+CREASE_SPAN_CPU = 64
+"""Vertices each work-item of corner_normals_crease looks through on a CPU
+(1 elsewhere): ~1% of them need it, and one work-item per vertex took
+6-8 ms at 2.22M vertices here, mostly returning at once."""
+
+
+def crease_span(device: cl.Device) -> int:
+    """corner_normals_crease's vertices per work-item on ``device``."""
+    return CREASE_SPAN_CPU if buffers.is_cpu(device) else 1
+
+
 def half_threshold_squared(crease_angle: float) -> np.float32:
     """cos(crease_angle / 2 - HALF_ANGLE_MARGIN) ** 2, or 4 (a test no
     normal passes) when that angle is <= 0."""
@@ -130,10 +141,11 @@ def enqueue_corner_normals(
         np.int32(n_rows),
         wait_for=[stage1],
     )
+    span = crease_span(queue.device)
     event = buffers.launch(
         kernel("corner_normals_crease"),
         queue,
-        n_vertices,
+        -(-n_vertices // span),
         internal,
         constants["slots"],
         *slot_links,
@@ -144,6 +156,7 @@ def enqueue_corner_normals(
         normals,
         threshold(crease_angle),
         np.int32(SLOTS),
+        np.int32(span),
         np.int32(n_vertices),
         wait_for=[scattered],
     )
