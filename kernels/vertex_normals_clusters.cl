@@ -671,14 +671,23 @@ __kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *c
 #define CLN_ONE_NORMAL 0 /* the kinds of corner_normals.cl */
 #define CLN_PER_SLOT 1
 #define CLN_LOOP 2
+/* The fan rule's one bit per vertex: whether v's links connect its corners
+ * (bit 15 of Topology.slot_links), read by vertex id in the rows kernel
+ * and by sequence index in the cluster kernels (sequence_connected): a
+ * cluster's owned vertices are consecutive there, while their caller ids
+ * are scattered (measured ~4 ms of the fan's stage 1 at 2.22M). */
 #if CLN_FAN
 #define CLN_LINKS_PARAMETER __global const int *slot_links,
-#define CLN_LINKS_ARGUMENT slot_links,
 #define CLN_LINKS_CONNECTED(v) ((slot_links[v] >> 15) & 1)
+#define CLN_CONNECTED_PARAMETER __global const uchar *connected,
+#define CLN_CONNECTED_ARGUMENT connected,
+#define CLN_CONNECTED(i) connected[i]
 #else
 #define CLN_LINKS_PARAMETER
-#define CLN_LINKS_ARGUMENT
 #define CLN_LINKS_CONNECTED(v) 1
+#define CLN_CONNECTED_PARAMETER
+#define CLN_CONNECTED_ARGUMENT
+#define CLN_CONNECTED(i) 1
 #endif
 
 /* Whether the term u of a face at v keeps that face's corner on v's smooth
@@ -733,7 +742,7 @@ CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uch
  * tested face by face) and m.  total, least, squared: from
  * cln_cluster_sum and S (cln_lengths_keep_smooth). */
 CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets, __global const ushort *entries,
-                                 __local const float4 *terms, CLN_LINKS_PARAMETER __global uchar *kinds,
+                                 __local const float4 *terms, CLN_CONNECTED_PARAMETER __global uchar *kinds,
                                  __global float *vertex_normals, float mx,
                                  float my, float mz, float total, float least, float squared,
                                  float half_threshold_squared)
@@ -741,12 +750,17 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
     int begin = entry_offsets[i], end = entry_offsets[i + 1];
     bool one = end - begin <= CLN_SLOTS; /* past it: the loop kernel, untested */
     bool shown = one && cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
-    for (int e = begin; one && !shown && e < end; ++e) {
-        uint t = entries[e] >> 2;
-        float4 term = terms[t];
-        one = cln_keeps_smooth(term.x, term.y, term.z, mx, my, mz, half_threshold_squared);
+    if (one && !shown) {
+        int degree = end - begin;
+#pragma unroll
+        for (int s = 0; s < CLN_SLOTS; ++s) {
+            if (s < degree) {
+                float4 term = terms[entries[begin + s] >> 2];
+                one = one && cln_keeps_smooth(term.x, term.y, term.z, mx, my, mz, half_threshold_squared);
+            }
+        }
     }
-    cln_store_corner_stage(v, end - begin, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
+    cln_store_corner_stage(v, end - begin, one && CLN_CONNECTED(i), kinds, vertex_normals, mx, my, mz);
 }
 
 /* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
@@ -755,14 +769,15 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
  * the kind of each vertex: CLN_LOOP past CLN_SLOTS corners, CLN_ONE_NORMAL when
  * every face at v keeps it on m (and, fan rule, v's links connect its
  * corners), else CLN_PER_SLOT.  Launched as vertex_normals_clusters.
- * inputs   as vertex_normals_clusters; slot_links (V,) int, fan rule only
+ * inputs   as vertex_normals_clusters; connected (V,) uchar by sequence
+ *          index (sequence_connected), fan rule only
  * outputs  kinds (V,) uchar, vertex_normals (V * 3) float, every owned vertex
  */
 __kernel void corner_normals_clusters(__global const float *positions, __global const int2 *ranges,
                                       __global const int *table_offsets, __global const int *table,
                                       __global const int *triangle_offsets, __global const uint *triangles,
                                       __global const int *entry_offsets, __global const ushort *entries,
-                                      CLN_LINKS_PARAMETER
+                                      CLN_CONNECTED_PARAMETER
                                       // outputs
                                       __global uchar *kinds, __global float *vertex_normals,
                                       const float half_threshold_squared)
@@ -781,7 +796,7 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
         cln_eight_normals(first, count, entry_offsets, entries, terms, weights, x, y, z, total, least, squared);
         for (int j = 0; j < count; ++j) {
             int v = table[table_start + v8 + j];
-            cln_corner_stage(first + j, v, entry_offsets, entries, terms, CLN_LINKS_ARGUMENT kinds,
+            cln_corner_stage(first + j, v, entry_offsets, entries, terms, CLN_CONNECTED_ARGUMENT kinds,
                              vertex_normals, x[j], y[j], z[j], total[j], least[j], squared[j], half_threshold_squared);
         }
     }
@@ -793,7 +808,7 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
         float mx = sum.x, my = sum.y, mz = sum.z, total = sum.w;
         float squared = mx * mx + my * my + mz * mz;
         cln_normalize(&mx, &my, &mz);
-        cln_corner_stage(i, table[table_start + l], entry_offsets, entries, terms, CLN_LINKS_ARGUMENT kinds,
+        cln_corner_stage(i, table[table_start + l], entry_offsets, entries, terms, CLN_CONNECTED_ARGUMENT kinds,
                          vertex_normals, mx, my, mz, total, least, squared, half_threshold_squared);
     }
 #endif
@@ -850,6 +865,24 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
         one = cln_keeps_smooth(kept_x[s], kept_y[s], kept_z[s], mx, my, mz, half_threshold_squared);
     cln_store_corner_stage(v, degree, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
 }
+
+#if CLN_FAN
+/* sequence_connected -- the fan rule's connected bit of each vertex by
+ * sequence index, for corner_normals_clusters (once per layout).
+ * One work-item per sequence index i (global size may exceed n_vertices).
+ * inputs   sequence    (V,) int, the internal vertex at sequence index i
+ *          slot_links  (V,) int, Topology.slot_links
+ * outputs  connected   (V,) uchar: bit 15 of the vertex's links
+ */
+__kernel void sequence_connected(__global const int *sequence, __global const int *slot_links,
+                                 // outputs
+                                 __global uchar *connected, const int n_vertices)
+{
+    int i = get_global_id(0);
+    if (i < n_vertices)
+        connected[i] = (uchar)CLN_LINKS_CONNECTED(sequence[i]);
+}
+#endif
 
 /* corner_kinds_listed -- CLN_LOOP for the vertices no cluster takes (every
  * one has more than 6 corners: a 1-ring of at most 6 faces always fits).

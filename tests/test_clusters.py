@@ -16,6 +16,7 @@ from clnormals.backends.opencl.device_topology import constants_of
 
 from .helpers import (
     REAL_MESHES,
+    angles_deg,
     assert_corners_match_reference,
     assert_matches_reference,
     load_real_mesh,
@@ -501,3 +502,50 @@ def test_corner_stage_shortcut_marks_only_vertices_whose_faces_are_near_m(weight
         cosines = np.einsum("ij,ij->i", unit[marked], smooth[faces[marked, k]].astype(np.float64))
         worst = np.degrees(np.arccos(cosines.min()))
         assert cosines.min() > np.cos(half + 1e-6), f"a marked vertex has a face {worst:.3f}° off m"
+
+
+def _bowties(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """n nearly flat bowties, in a random vertex order: each a centre vertex
+    with two fans of three faces (opposite sides, tilted ~6° apart) that
+    meet only there, so its links do not connect its corners although all
+    six faces lie within 15° of its smooth normal."""
+    rng = np.random.default_rng(seed)
+    vertices, faces = [], []
+    angles = np.radians([[-40, -13, 13, 40], [140, 167, 193, 220]])
+    for b in range(n):
+        centre = np.array([b % 10, b // 10, 0.0]) * 3.0
+        base = len(vertices)
+        vertices.append(centre)
+        for side, tilt in ((0, 0.05), (1, -0.05)):
+            for a in angles[side]:
+                vertices.append(centre + np.array([np.cos(a), np.sin(a), tilt * np.cos(a)]))
+            first = base + 1 + 4 * side
+            faces += [[base, first + j, first + j + 1] for j in range(3)]
+    vertices, faces = np.asarray(vertices, np.float32), np.asarray(faces, np.int32)
+    shuffle = rng.permutation(len(vertices))
+    return np.ascontiguousarray(vertices[shuffle]), np.argsort(shuffle).astype(np.int32)[faces]
+
+
+def test_fan_rule_reads_each_vertexs_own_links_on_the_layout(queue, monkeypatch):
+    """The fan rule's cluster kernels read whether a vertex's links connect
+    its corners by sequence index (sequence_connected): at bowtie centres in
+    a shuffled order the layout's CPU and GPU forms split the two fans as
+    the reference does, with the first call's (CSR rows) bits."""
+    vertices, faces = _bowties(60, seed=8)
+    options = {"crease_angle": 30.0, "rule": "fan"}
+    results = []
+    for cpu_form in (True, False):
+        if not cpu_form:
+            monkeypatch.setattr(clusters, "lanes", lambda device: 1)
+        topology = clnormals.Topology(faces, len(vertices))
+        first = clnormals.corner_normals(vertices, topology, queue=queue, **options)
+        on_layout = clnormals.corner_normals(vertices, topology, queue=queue, **options)
+        assert constants_of(topology, queue.context).clusters() is not None
+        assert_corners_match_reference(on_layout, vertices, faces, 30.0, "area", "fan")
+        assert np.array_equal(first, on_layout)
+        results.append(on_layout)
+    assert np.array_equal(*results)
+    # the premise: the two fans of each centre get normals a few degrees apart
+    centre = faces[:, 0]
+    split = angles_deg(results[0][0::6, 0], results[0][3::6, 0])
+    assert np.all(centre[0::6] == centre[3::6]) and split.min() > 2.0

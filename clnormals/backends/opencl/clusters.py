@@ -22,6 +22,7 @@ A kernel then packs the slots of the clusters that fit.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -285,6 +286,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         "triangles": packed.triangles,
         "entry_offsets": entry_offsets_buffer,
         "entries": entries,
+        "sequence": sequence_buffer,  # for sequence_connected (the fan rule)
     }
     listed_vertices = sequence[np.concatenate(listed)]
     layout_buffers.update(_listed_buffers(queue, topology, listed_vertices))
@@ -541,6 +543,26 @@ def enqueue_vertex_normals(
     return done or events
 
 
+_connected_lock = threading.Lock()
+
+
+def _sequence_connected(
+    queue: cl.CommandQueue, program, layout: ClusterLayout, slot_links: cl.Buffer, n_vertices: int
+) -> cl.Buffer:
+    """The fan rule's connected bit of each vertex by sequence index, (V,)
+    uint8 on the device: made once per layout, and waited for (a caller on
+    another queue may read it next)."""
+    with _connected_lock:
+        connected = layout.buffers.get("sequence_connected")
+        if connected is None:
+            connected = buffers.new_buffer(queue.context, n_vertices)
+            buffers.poison(queue, connected, n_vertices)
+            arguments = (layout.buffers["sequence"], slot_links, connected, np.int32(n_vertices))
+            buffers.launch(program["sequence_connected"], queue, n_vertices, *arguments).wait()
+            layout.buffers["sequence_connected"] = connected
+        return connected
+
+
 def enqueue_corner_stage(
     queue: cl.CommandQueue,
     topology: Topology,
@@ -594,7 +616,7 @@ def enqueue_corner_stage(
             size,
             positions,
             *_cluster_arguments(layout),
-            *links,
+            *((_sequence_connected(queue, program, layout, links[0], topology.n_vertices),) if links else ()),
             kinds,
             vertex_normals,
             half_threshold_squared,
