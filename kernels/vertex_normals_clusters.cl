@@ -726,14 +726,17 @@ CLN_INLINE bool cln_lengths_keep_smooth(float squared, float total, float least,
 
 /* Stage 1's outputs for vertex v with `degree` corners: its kind (CLN_LOOP
  * past CLN_SLOTS corners, CLN_ONE_NORMAL when `one`: every face keeps it on m and,
- * fan rule, its links connect its corners; else CLN_PER_SLOT) and m. */
-CLN_INLINE void cln_store_corner_stage(int v, int degree, bool one, __global uchar *kinds, __global float *vertex_normals,
-                                       float mx, float my, float mz)
+ * fan rule, its links connect its corners; else CLN_PER_SLOT) at kinds[v],
+ * and m at row `at` of vertex_normals (v in the rows kernel; the sequence
+ * index in the cluster kernels, so that a cluster's stores are consecutive:
+ * ~4 ms of stage 1 at 2.22M against stores by caller id). */
+CLN_INLINE void cln_store_corner_stage(int v, int at, int degree, bool one, __global uchar *kinds,
+                                       __global float *vertex_normals, float mx, float my, float mz)
 {
     kinds[v] = degree > CLN_SLOTS ? CLN_LOOP : one ? CLN_ONE_NORMAL : CLN_PER_SLOT;
-    vertex_normals[3 * v] = mx;
-    vertex_normals[3 * v + 1] = my;
-    vertex_normals[3 * v + 2] = mz;
+    vertex_normals[3 * at] = mx;
+    vertex_normals[3 * at + 1] = my;
+    vertex_normals[3 * at + 2] = mz;
 }
 
 /* Stage 1's outputs for owned vertex i (sequence index; caller id v) with
@@ -760,7 +763,7 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
             }
         }
     }
-    cln_store_corner_stage(v, end - begin, one && CLN_CONNECTED(i), kinds, vertex_normals, mx, my, mz);
+    cln_store_corner_stage(v, i, end - begin, one && CLN_CONNECTED(i), kinds, vertex_normals, mx, my, mz);
 }
 
 /* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
@@ -771,7 +774,9 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
  * corners), else CLN_PER_SLOT.  Launched as vertex_normals_clusters.
  * inputs   as vertex_normals_clusters; connected (V,) uchar by sequence
  *          index (sequence_connected), fan rule only
- * outputs  kinds (V,) uchar, vertex_normals (V * 3) float, every owned vertex
+ * outputs  kinds (V,) uchar by caller id; vertex_normals (V * 3) float by
+ *          sequence index (rows_in_sequence maps the corners to them);
+ *          every owned vertex
  */
 __kernel void corner_normals_clusters(__global const float *positions, __global const int2 *ranges,
                                       __global const int *table_offsets, __global const int *table,
@@ -863,7 +868,7 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
     bool shown = one && cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
     for (int s = 0; one && !shown && s < degree; ++s)
         one = cln_keeps_smooth(kept_x[s], kept_y[s], kept_z[s], mx, my, mz, half_threshold_squared);
-    cln_store_corner_stage(v, degree, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
+    cln_store_corner_stage(v, v, degree, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
 }
 
 #if CLN_FAN
@@ -883,6 +888,33 @@ __kernel void sequence_connected(__global const int *sequence, __global const in
         connected[i] = (uchar)CLN_LINKS_CONNECTED(sequence[i]);
 }
 #endif
+
+/* sequence_rank -- rank[sequence[i]] = i: each vertex's sequence index.
+ * One work-item per sequence index (global size may exceed n_vertices). */
+__kernel void sequence_rank(__global const int *sequence,
+                            // outputs
+                            __global int *rank, const int n_vertices)
+{
+    int i = get_global_id(0);
+    if (i < n_vertices)
+        rank[sequence[i]] = i;
+}
+
+/* rows_in_sequence -- the sequence index of each output row's vertex, for
+ * corner_normals_scatter after corner_normals_clusters (which leaves m by
+ * sequence index).
+ * One work-item per output row (global size may exceed n_rows).
+ * inputs   row_vertex    (3F,) int, internal vertex of row r
+ *          rank          (V,) int, from sequence_rank
+ * outputs  row_sequence  (3F,) int */
+__kernel void rows_in_sequence(__global const int *row_vertex, __global const int *rank,
+                               // outputs
+                               __global int *row_sequence, const int n_rows)
+{
+    int r = get_global_id(0);
+    if (r < n_rows)
+        row_sequence[r] = rank[row_vertex[r]];
+}
 
 /* corner_kinds_listed -- CLN_LOOP for the vertices no cluster takes (every
  * one has more than 6 corners: a 1-ring of at most 6 faces always fits).

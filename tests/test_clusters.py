@@ -451,13 +451,19 @@ def test_both_forms_normalize_sums_of_any_scale_alike(weighting, queue, monkeypa
 
 def _corner_stage_outputs(queue, topology, vertices, options) -> tuple[np.ndarray, np.ndarray]:
     """A corner call's stage-1 outputs, read from its workspace: each
-    vertex's kind (0: every corner takes m) and m."""
+    vertex's kind (0: every corner takes m) and m, by vertex (the cluster
+    kernels leave m by sequence index: mapped back here)."""
     from clnormals.backends.opencl.device_topology import shared_workspace
 
     clnormals.corner_normals(vertices, topology, queue=queue, **options)
+    layout = constants_of(topology, queue.context).clusters()  # built before a call that uses it
     workspace, n = shared_workspace(topology, queue.context), len(vertices)
     kinds = _read(queue, workspace.scratch("corner_kinds", n), np.uint8, n)
     smooth = _read(queue, workspace.scratch("corner_vertex_normals", 12 * n), np.float32, 3 * n).reshape(-1, 3)
+    if layout is not None:
+        by_vertex = np.full_like(smooth, np.nan)
+        by_vertex[_read(queue, layout.buffers["sequence"], np.int32, n)] = smooth
+        smooth = by_vertex
     return kinds, smooth
 
 

@@ -563,6 +563,28 @@ def _sequence_connected(
         return connected
 
 
+def corner_rows(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_vertices: int, n_rows: int):
+    """The sequence index of each output row's vertex, (3F,) int32 on the
+    device, for the scatter after corner_normals_clusters (whose m is by
+    sequence index): made once per layout and waited for, like
+    _sequence_connected."""
+    with _connected_lock:
+        row_sequence = layout.buffers.get("row_sequence")
+        if row_sequence is None:
+            program = _program(queue.context, "area", True, CLN_FAN=0)
+            rank = buffers.new_buffer(queue.context, 4 * n_vertices)
+            buffers.poison(queue, rank, 4 * n_vertices)
+            ranked = buffers.launch(
+                program["sequence_rank"], queue, n_vertices, layout.buffers["sequence"], rank, np.int32(n_vertices)
+            )
+            row_sequence = buffers.new_buffer(queue.context, 4 * n_rows)
+            buffers.poison(queue, row_sequence, 4 * n_rows)
+            arguments = (row_vertex, rank, row_sequence, np.int32(n_rows))
+            buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments, wait_for=[ranked]).wait()
+            layout.buffers["row_sequence"] = row_sequence
+        return row_sequence
+
+
 def enqueue_corner_stage(
     queue: cl.CommandQueue,
     topology: Topology,
@@ -583,7 +605,9 @@ def enqueue_corner_stage(
     ``layout`` when given, else from the CSR (corner_normals_rows).
 
     positions : (V * 3) float32, packed (caller order = internal order)
-    kinds : (V,) uint8, vertex_normals : (V * 3) float32 (outputs)
+    kinds : (V,) uint8 by vertex (output)
+    vertex_normals : (V * 3) float32 (output): by vertex from the CSR, by
+        sequence index from ``layout`` (corner_rows maps the rows to them)
     Returns the last event."""
     program = _program(queue.context, weighting, True, CLN_FAN=int(rule == "fan"))
     links = (constants["slot_links"],) if rule == "fan" else ()

@@ -99,6 +99,7 @@ def enqueue_corner_normals(
     # the fan rule's edge adjacency: a kernel parameter of the fan rule only
     # (the cone rule reads none, and its Topology never builds it)
     slot_links = (constants["slot_links"],) if rule == "fan" else ()
+    row_vertex = constants["row_vertex"]  # the vertex of each output row whose m it takes
     vertex_normals = scratch("corner_vertex_normals", 12 * n_vertices)
     buffers.poison(queue, vertex_normals, 12 * n_vertices)
     if workspace.reordered:  # the cluster kernels read and write caller ids: the fused stage here
@@ -117,6 +118,9 @@ def enqueue_corner_normals(
             wait_for=wait,
         )
     else:  # the vertex-normal kernels' terms: smooth corners get vertex_normals' bits
+        layout = constants.clusters()
+        if layout is not None and layout.n_clusters:  # m by sequence index
+            row_vertex = clusters.corner_rows(queue, layout, row_vertex, n_vertices, n_rows)
         stage1 = clusters.enqueue_corner_stage(
             queue,
             topology,
@@ -127,7 +131,7 @@ def enqueue_corner_normals(
             weighting=weighting,
             rule=rule,
             half_threshold_squared=half_threshold_squared(crease_angle),
-            layout=constants.clusters(),
+            layout=layout,
             wait_for=wait,
         )
     # m to every row, then the rows of the other vertices overwritten
@@ -135,7 +139,7 @@ def enqueue_corner_normals(
         kernel("corner_normals_scatter"),
         queue,
         n_rows,
-        constants["row_vertex"],
+        row_vertex,
         vertex_normals,
         normals,
         np.int32(n_rows),
