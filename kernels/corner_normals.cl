@@ -416,6 +416,8 @@ CLN_INLINE bool cln_smooth(const float *n, const float *m, float threshold)
  *                      corner at v across c's out-edge v -> faces[f, k+1], or -1
  *          face_order  (F,) int, caller face of internal face f (CLN_FACE_ORDER)
  *          vertices    (n_listed,) int, internal vertex ids
+ *          kinds       from stage 1: a vertex it marked CLN_ONE_NORMAL is
+ *                      skipped (the scatter gave its rows m)
  * outputs  normals     (3F * 3) float, the rows of those vertices' corners
  * CLN_FAN 0: cone rule, 1: fan rule (walk around v from c through the
  * out-edges until a sharp edge or back at c; then, for an open fan,
@@ -428,6 +430,7 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
                                   CLN_FAN_PARAMETER(__global const int *links)
                                   __global const int *face_order,
                                   __global const int *vertices,
+                                  __global const uchar *kinds,
                                   // outputs
                                   __global float *normals,
                                   const float threshold,
@@ -437,6 +440,8 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
     if (i >= n_listed)
         return;
     int v = vertices[i];
+    if (kinds[v] == CLN_ONE_NORMAL) /* the cone rule's shown vertices: m in every row already */
+        return;
     float px, py, pz;
     CLN_LOAD_XYZ(positions, v, px, py, pz);
     int start = offsets[v], end = offsets[v + 1];

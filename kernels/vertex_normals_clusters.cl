@@ -724,46 +724,66 @@ CLN_INLINE bool cln_lengths_keep_smooth(float squared, float total, float least,
            (total - CLN_SQRT(squared)) + 1e-5f * total < (1.0f - h) * least;
 }
 
-/* Stage 1's outputs for vertex v with `degree` corners: its kind (CLN_LOOP
- * past CLN_SLOTS corners, CLN_ONE_NORMAL when `one`: every face keeps it on m and,
- * fan rule, its links connect its corners; else CLN_PER_SLOT) at kinds[v],
- * and m at row `at` of vertex_normals (v in the rows kernel; the sequence
- * index in the cluster kernels, so that a cluster's stores are consecutive:
- * ~4 ms of stage 1 at 2.22M against stores by caller id). */
+/* Cone rule: a vertex of more than CLN_SLOTS corners whose faces are all
+ * within half the crease angle of m (by its terms' lengths, or else face by
+ * face) takes m at every corner too, and corner_normals_loop skips it:
+ * every pair of its faces is then within the angle, so each corner's cone
+ * is all of them.  (The fan rule would also need its links to connect its
+ * corners, which slot_links gives for at most CLN_SLOTS corners only.) */
+#define CLN_SHOWN_LOOPS (!CLN_FAN)
+/* Whether a vertex of `degree` corners may take m at every corner. */
+#define CLN_ONE_MAY(degree) (CLN_SHOWN_LOOPS || (degree) <= CLN_SLOTS)
+
+/* Stage 1's outputs for vertex v with `degree` corners: its kind
+ * (CLN_ONE_NORMAL when `one`: every face keeps it on m and, fan rule, its
+ * links connect its corners; else CLN_LOOP past CLN_SLOTS corners, else
+ * CLN_PER_SLOT) at kinds[v], and m at row `at` of vertex_normals (v in the
+ * rows kernel; the sequence index in the cluster kernels, so that a
+ * cluster's stores are consecutive: ~4 ms of stage 1 at 2.22M against
+ * stores by caller id). */
 CLN_INLINE void cln_store_corner_stage(int v, int at, int degree, bool one, __global uchar *kinds,
                                        __global float *vertex_normals, float mx, float my, float mz)
 {
-    kinds[v] = degree > CLN_SLOTS ? CLN_LOOP : one ? CLN_ONE_NORMAL : CLN_PER_SLOT;
+    kinds[v] = one ? CLN_ONE_NORMAL : degree > CLN_SLOTS ? CLN_LOOP : CLN_PER_SLOT;
     vertex_normals[3 * at] = mx;
     vertex_normals[3 * at + 1] = my;
     vertex_normals[3 * at + 2] = mz;
 }
 
 /* Stage 1's outputs for owned vertex i (sequence index; caller id v) with
- * smooth normal m: its kind (CLN_ONE_NORMAL when each of its at most
- * CLN_SLOTS faces keeps it on m: shown by its terms' lengths, or else
- * tested face by face) and m.  total, least, squared: from
- * cln_cluster_sum and S (cln_lengths_keep_smooth). */
+ * smooth normal m: its kind (CLN_ONE_NORMAL when each of its faces keeps
+ * it on m, shown by its terms' lengths or else tested face by face, for at
+ * most CLN_SLOTS faces or with CLN_SHOWN_LOOPS) and m.  total, least,
+ * squared: from cln_cluster_sum and S (cln_lengths_keep_smooth). */
 CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets, __global const ushort *entries,
                                  __local const float4 *terms, CLN_CONNECTED_PARAMETER __global uchar *kinds,
                                  __global float *vertex_normals, float mx,
                                  float my, float mz, float total, float least, float squared,
                                  float half_threshold_squared)
 {
-    int begin = entry_offsets[i], end = entry_offsets[i + 1];
-    bool one = end - begin <= CLN_SLOTS; /* past it: the loop kernel, untested */
-    bool shown = one && cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
-    if (one && !shown) {
-        int degree = end - begin;
+    int begin = entry_offsets[i], end = entry_offsets[i + 1], degree = end - begin;
+    bool near = cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
+    if (!near && degree <= CLN_SLOTS) {
+        near = true;
 #pragma unroll
         for (int s = 0; s < CLN_SLOTS; ++s) {
             if (s < degree) {
                 float4 term = terms[entries[begin + s] >> 2];
-                one = one && cln_keeps_smooth(term.x, term.y, term.z, mx, my, mz, half_threshold_squared);
+                near = near && cln_keeps_smooth(term.x, term.y, term.z, mx, my, mz, half_threshold_squared);
             }
         }
     }
-    cln_store_corner_stage(v, i, end - begin, one && CLN_CONNECTED(i), kinds, vertex_normals, mx, my, mz);
+#if CLN_SHOWN_LOOPS
+    else if (!near) { /* more than CLN_SLOTS corners: the same test over the whole row */
+        near = true;
+        for (int e = begin; near && e < end; ++e) {
+            float4 term = terms[entries[e] >> 2];
+            near = cln_keeps_smooth(term.x, term.y, term.z, mx, my, mz, half_threshold_squared);
+        }
+    }
+#endif
+    cln_store_corner_stage(v, i, degree, near && CLN_ONE_MAY(degree) && CLN_CONNECTED(i), kinds, vertex_normals, mx, my,
+                           mz);
 }
 
 /* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
@@ -864,11 +884,24 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
     float squared = mx * mx + my * my + mz * mz;
     cln_normalize(&mx, &my, &mz);
     int degree = end - begin;
-    bool one = degree <= CLN_SLOTS;
-    bool shown = one && cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
-    for (int s = 0; one && !shown && s < degree; ++s)
-        one = cln_keeps_smooth(kept_x[s], kept_y[s], kept_z[s], mx, my, mz, half_threshold_squared);
-    cln_store_corner_stage(v, v, degree, one && CLN_LINKS_CONNECTED(v), kinds, vertex_normals, mx, my, mz);
+    bool near = cln_lengths_keep_smooth(squared, total, least, half_threshold_squared);
+    if (!near && degree <= CLN_SLOTS) {
+        near = true;
+        for (int s = 0; near && s < degree; ++s)
+            near = cln_keeps_smooth(kept_x[s], kept_y[s], kept_z[s], mx, my, mz, half_threshold_squared);
+    }
+#if CLN_SHOWN_LOOPS
+    else if (!near) { /* more than CLN_SLOTS corners: each term again (the first call only) */
+        near = true;
+        for (int e = begin; near && e < end; ++e) {
+            float ux, uy, uz;
+            cln_row_term(positions, csr_corners, slots, overflow, v, pv, e, begin, spill, n_vertices, &ux, &uy, &uz);
+            near = cln_keeps_smooth(ux, uy, uz, mx, my, mz, half_threshold_squared);
+        }
+    }
+#endif
+    cln_store_corner_stage(v, v, degree, near && CLN_ONE_MAY(degree) && CLN_LINKS_CONNECTED(v), kinds, vertex_normals,
+                           mx, my, mz);
 }
 
 #if CLN_FAN

@@ -555,3 +555,58 @@ def test_fan_rule_reads_each_vertexs_own_links_on_the_layout(queue, monkeypatch)
     centre = faces[:, 0]
     split = angles_deg(results[0][0::6, 0], results[0][3::6, 0])
     assert np.all(centre[0::6] == centre[3::6]) and split.min() > 2.0
+
+
+def _union_jack(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """An n x n grid of squares, each cut by the diagonal that makes every
+    other vertex a centre of 8 faces (more than SLOTS), with noise that
+    grows across the grid: from nearly flat to creased."""
+    rng = np.random.default_rng(seed)
+    y, x = np.mgrid[0 : n + 1, 0 : n + 1].astype(np.float64)
+    noise = 0.4 * (x / n) ** 2 * rng.standard_normal(x.shape)
+    vertices = np.stack([x.ravel(), y.ravel(), noise.ravel()], axis=1).astype(np.float32)
+    index = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
+    faces = []
+    for i in range(n):
+        for j in range(n):
+            a, b, c, d = index[i, j], index[i, j + 1], index[i + 1, j + 1], index[i + 1, j]
+            faces += [[a, b, c], [a, c, d]] if (i + j) % 2 == 0 else [[a, b, d], [b, c, d]]
+    return vertices, np.asarray(faces, np.int32)
+
+
+@pytest.mark.parametrize("rule", clnormals.RULES)
+def test_cone_rule_gives_smooth_vertices_of_many_corners_m_without_the_loop(rule, queue, monkeypatch):
+    """Cone rule: a vertex of more than SLOTS corners whose faces all lie
+    within half the crease angle of m takes m at every corner (stage 1
+    marks it so, by the lengths bound or face by face, and the loop kernel
+    skips it); the fan rule leaves every such vertex to the loop kernel.
+    The first call (CSR rows) and the layout's two forms agree on the kinds
+    and the bits, and every result matches the reference."""
+    vertices, faces = _union_jack(40, seed=3)
+    options = {"crease_angle": 30.0, "rule": rule}
+    topology = clnormals.Topology(faces, len(vertices))
+    many = np.flatnonzero(np.bincount(faces.ravel(), minlength=len(vertices)) > clnormals.topology.SLOTS)
+    assert many.size > 300
+    outputs, results = [], []
+    for cpu_form in (True, False):
+        if not cpu_form:
+            monkeypatch.setattr(clusters, "lanes", lambda device: 1)
+        topology = clnormals.Topology(faces, len(vertices))
+        for _ in range(2):  # the first call from the CSR rows, the second on the layout
+            outputs.append(_corner_stage_outputs(queue, topology, vertices, options))
+            results.append(clnormals.corner_normals(vertices, topology, queue=queue, **options))
+        assert constants_of(topology, queue.context).clusters() is not None
+    kinds = outputs[0][0]
+    assert all(np.array_equal(k, kinds) for k, _ in outputs[1:])
+    assert all(np.array_equal(r, results[0]) for r in results[1:])
+    assert_corners_match_reference(results[0], vertices, faces, 30.0, "area", rule)
+    if rule == "fan":
+        assert np.all(kinds[many] == 2)
+        return
+    one = kinds[many] == 0
+    assert 0.2 < one.mean() < 0.9  # the premise: both kinds among them
+    # their corners carry the vertex normals' bits
+    smooth = clnormals.vertex_normals(vertices, topology, queue=queue)
+    for k in range(3):
+        at = np.isin(faces[:, k], many[one])
+        assert np.array_equal(results[0][at, k], smooth[faces[at, k]])

@@ -178,6 +178,7 @@ def enqueue_corner_normals(
             *corner_links,
             constants["face_order"],
             constants["overflow_vertices"],
+            kinds,
             normals,
             threshold(crease_angle),
             np.int32(n_listed),
