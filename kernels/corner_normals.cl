@@ -99,6 +99,7 @@ CLN_INLINE void cln_pair_terms(CLN_POSITIONS positions, int j, int k, float px, 
 #define CLN_ONE_NORMAL 0
 #define CLN_PER_SLOT 1
 #define CLN_LOOP 2
+#define CLN_LOOP_NEAR 3 /* fan rule: more than CLN_SLOTS corners, every face near m */
 
 /* c = (p_j - p_v) x (p_k - p_v) of the face (v, j, k), as cln_add_corner
  * forms it (a x e), and c . c. */
@@ -405,6 +406,30 @@ CLN_INLINE bool cln_smooth(const float *n, const float *m, float threshold)
     return n[0] * m[0] + n[1] * m[1] + n[2] * m[2] > threshold;
 }
 
+#if CLN_FAN
+/* Whether the `degree` corners of a vertex form one fan: the walk from its
+ * corner c through the out-edges (corner_links) comes back to c, or stops
+ * at a border and the walk through the in-edges covers the rest. */
+CLN_INLINE bool cln_one_fan(__global const int *links, int c, int degree)
+{
+    int reached = 1, cur = links[c];
+    for (; cur >= 0 && cur != c && reached <= degree; cur = links[cur])
+        ++reached;
+    if (cur == c) /* a ring: the in-edges lead round it again */
+        return reached == degree;
+    for (cur = c; reached < degree;) {
+        int across = links[cur - cur % 3 + (cur + 2) % 3];
+        if (across < 0)
+            break;
+        cur = across - across % 3 + (across + 2) % 3;
+        if (cur == c)
+            break;
+        ++reached;
+    }
+    return reached == degree;
+}
+#endif
+
 /* corner_normals_loop -- every corner of the listed vertices, by loops over
  * the vertex -> corner CSR (O(valence^2) cross products per vertex).
  * One work-item per listed vertex (global size may exceed n_listed).
@@ -440,11 +465,16 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
     if (i >= n_listed)
         return;
     int v = vertices[i];
-    if (kinds[v] == CLN_ONE_NORMAL) /* the cone rule's shown vertices: m in every row already */
+    int start = offsets[v], end = offsets[v + 1];
+    uchar kind = kinds[v];
+    if (kind == CLN_ONE_NORMAL) /* the cone rule's near vertices: m in every row already */
         return;
+#if CLN_FAN
+    if (kind == CLN_LOOP_NEAR && cln_one_fan(links, corners[start], end - start))
+        return; /* every corner's fan is all of v's faces: m, as the scatter left it */
+#endif
     float px, py, pz;
     CLN_LOAD_XYZ(positions, v, px, py, pz);
-    int start = offsets[v], end = offsets[v + 1];
     bool cached = end - start <= CLN_LOOP_CACHE;
     float cache[6 * CLN_LOOP_CACHE];
     float total[3] = {0.0f, 0.0f, 0.0f}, u[3], n[3];

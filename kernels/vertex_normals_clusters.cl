@@ -671,6 +671,7 @@ __kernel void vertex_normals_rows(CLN_POSITIONS positions, __global const int *c
 #define CLN_ONE_NORMAL 0 /* the kinds of corner_normals.cl */
 #define CLN_PER_SLOT 1
 #define CLN_LOOP 2
+#define CLN_LOOP_NEAR 3
 /* The fan rule's one bit per vertex: whether v's links connect its corners
  * (bit 15 of Topology.slot_links), read by vertex id in the rows kernel
  * and by sequence index in the cluster kernels (sequence_connected): a
@@ -724,37 +725,39 @@ CLN_INLINE bool cln_lengths_keep_smooth(float squared, float total, float least,
            (total - CLN_SQRT(squared)) + 1e-5f * total < (1.0f - h) * least;
 }
 
-/* Cone rule: a vertex of more than CLN_SLOTS corners whose faces are all
- * within half the crease angle of m (by its terms' lengths, or else face by
- * face) takes m at every corner too, and corner_normals_loop skips it:
- * every pair of its faces is then within the angle, so each corner's cone
- * is all of them.  (The fan rule would also need its links to connect its
- * corners, which slot_links gives for at most CLN_SLOTS corners only.) */
-#define CLN_SHOWN_LOOPS (!CLN_FAN)
-/* Whether a vertex of `degree` corners may take m at every corner. */
-#define CLN_ONE_MAY(degree) (CLN_SHOWN_LOOPS || (degree) <= CLN_SLOTS)
+/* A vertex's kind from its degree, whether each of its faces is within half
+ * the crease angle of m (`near`) and, fan rule, whether its slot links
+ * connect its corners (`linked`, for at most CLN_SLOTS corners).  A vertex of more
+ * than CLN_SLOTS corners that is near takes m at every corner under the
+ * cone rule (every pair of its faces is within the angle, so each corner's
+ * cone is all of them): corner_normals_loop skips it.  Under the fan rule
+ * it does too if its corners form one fan, which corner_normals_loop finds
+ * by one walk around it (CLN_LOOP_NEAR). */
+CLN_INLINE uchar cln_corner_kind(int degree, bool near, bool linked)
+{
+    if (degree > CLN_SLOTS)
+        return !near ? CLN_LOOP : CLN_FAN ? CLN_LOOP_NEAR : CLN_ONE_NORMAL;
+    return near && linked ? CLN_ONE_NORMAL : CLN_PER_SLOT;
+}
 
-/* Stage 1's outputs for vertex v with `degree` corners: its kind
- * (CLN_ONE_NORMAL when `one`: every face keeps it on m and, fan rule, its
- * links connect its corners; else CLN_LOOP past CLN_SLOTS corners, else
- * CLN_PER_SLOT) at kinds[v], and m at row `at` of vertex_normals (v in the
- * rows kernel; the sequence index in the cluster kernels, so that a
- * cluster's stores are consecutive: ~4 ms of stage 1 at 2.22M against
- * stores by caller id). */
-CLN_INLINE void cln_store_corner_stage(int v, int at, int degree, bool one, __global uchar *kinds,
+/* Stage 1's outputs for vertex v: its kind at kinds[v], and m at row `at`
+ * of vertex_normals (v in the rows kernel; the sequence index in the
+ * cluster kernels, so that a cluster's stores are consecutive: ~4 ms of
+ * stage 1 at 2.22M against stores by caller id). */
+CLN_INLINE void cln_store_corner_stage(int v, int at, uchar kind, __global uchar *kinds,
                                        __global float *vertex_normals, float mx, float my, float mz)
 {
-    kinds[v] = one ? CLN_ONE_NORMAL : degree > CLN_SLOTS ? CLN_LOOP : CLN_PER_SLOT;
+    kinds[v] = kind;
     vertex_normals[3 * at] = mx;
     vertex_normals[3 * at + 1] = my;
     vertex_normals[3 * at + 2] = mz;
 }
 
 /* Stage 1's outputs for owned vertex i (sequence index; caller id v) with
- * smooth normal m: its kind (CLN_ONE_NORMAL when each of its faces keeps
- * it on m, shown by its terms' lengths or else tested face by face, for at
- * most CLN_SLOTS faces or with CLN_SHOWN_LOOPS) and m.  total, least,
- * squared: from cln_cluster_sum and S (cln_lengths_keep_smooth). */
+ * smooth normal m: its kind (cln_corner_kind; whether each of its faces
+ * keeps it on m shown by its terms' lengths, or else tested face by face)
+ * and m.  total, least, squared: from cln_cluster_sum and S
+ * (cln_lengths_keep_smooth). */
 CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets, __global const ushort *entries,
                                  __local const float4 *terms, CLN_CONNECTED_PARAMETER __global uchar *kinds,
                                  __global float *vertex_normals, float mx,
@@ -773,7 +776,6 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
             }
         }
     }
-#if CLN_SHOWN_LOOPS
     else if (!near) { /* more than CLN_SLOTS corners: the same test over the whole row */
         near = true;
         for (int e = begin; near && e < end; ++e) {
@@ -781,9 +783,8 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
             near = cln_keeps_smooth(term.x, term.y, term.z, mx, my, mz, half_threshold_squared);
         }
     }
-#endif
-    cln_store_corner_stage(v, i, degree, near && CLN_ONE_MAY(degree) && CLN_CONNECTED(i), kinds, vertex_normals, mx, my,
-                           mz);
+    bool linked = degree > CLN_SLOTS || CLN_CONNECTED(i);
+    cln_store_corner_stage(v, i, cln_corner_kind(degree, near, linked), kinds, vertex_normals, mx, my, mz);
 }
 
 /* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
@@ -890,7 +891,6 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
         for (int s = 0; near && s < degree; ++s)
             near = cln_keeps_smooth(kept_x[s], kept_y[s], kept_z[s], mx, my, mz, half_threshold_squared);
     }
-#if CLN_SHOWN_LOOPS
     else if (!near) { /* more than CLN_SLOTS corners: each term again (the first call only) */
         near = true;
         for (int e = begin; near && e < end; ++e) {
@@ -899,9 +899,8 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
             near = cln_keeps_smooth(ux, uy, uz, mx, my, mz, half_threshold_squared);
         }
     }
-#endif
-    cln_store_corner_stage(v, v, degree, near && CLN_ONE_MAY(degree) && CLN_LINKS_CONNECTED(v), kinds, vertex_normals,
-                           mx, my, mz);
+    bool linked = degree > CLN_SLOTS || CLN_LINKS_CONNECTED(v);
+    cln_store_corner_stage(v, v, cln_corner_kind(degree, near, linked), kinds, vertex_normals, mx, my, mz);
 }
 
 #if CLN_FAN

@@ -510,14 +510,15 @@ def test_corner_stage_shortcut_marks_only_vertices_whose_faces_are_near_m(weight
         assert cosines.min() > np.cos(half + 1e-6), f"a marked vertex has a face {worst:.3f}° off m"
 
 
-def _bowties(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def _bowties(n: int, seed: int, fan: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """n nearly flat bowties, in a random vertex order: each a centre vertex
-    with two fans of three faces (opposite sides, tilted ~6° apart) that
+    with two fans of ``fan`` faces (opposite sides, tilted ~6° apart) that
     meet only there, so its links do not connect its corners although all
-    six faces lie within 15° of its smooth normal."""
+    its faces lie within 15° of its smooth normal."""
     rng = np.random.default_rng(seed)
     vertices, faces = [], []
-    angles = np.radians([[-40, -13, 13, 40], [140, 167, 193, 220]])
+    spread = np.linspace(-40, 40, fan + 1)
+    angles = np.radians([spread, 180 + spread])
     for b in range(n):
         centre = np.array([b % 10, b // 10, 0.0]) * 3.0
         base = len(vertices)
@@ -525,19 +526,65 @@ def _bowties(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
         for side, tilt in ((0, 0.05), (1, -0.05)):
             for a in angles[side]:
                 vertices.append(centre + np.array([np.cos(a), np.sin(a), tilt * np.cos(a)]))
-            first = base + 1 + 4 * side
-            faces += [[base, first + j, first + j + 1] for j in range(3)]
+            first = base + 1 + (fan + 1) * side
+            faces += [[base, first + j, first + j + 1] for j in range(fan)]
     vertices, faces = np.asarray(vertices, np.float32), np.asarray(faces, np.int32)
     shuffle = rng.permutation(len(vertices))
     return np.ascontiguousarray(vertices[shuffle]), np.argsort(shuffle).astype(np.int32)[faces]
 
 
-def test_fan_rule_reads_each_vertexs_own_links_on_the_layout(queue, monkeypatch):
+def _double_cones(n: int, seed: int, rings: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """n apexes, each shared by two closed shallow cones of rings[0] and
+    rings[1] faces (one fan each, meeting only at the apex; tilted ~7°
+    apart), in a random vertex order: every face within 15° of the apex's
+    smooth normal."""
+    rng = np.random.default_rng(seed)
+    vertices, faces = [], []
+    for b in range(n):
+        apex = np.array([b % 10, b // 10, 0.0]) * 4.0
+        base = len(vertices)
+        vertices.append(apex)
+        first = base + 1
+        for size, radius, tilt in ((rings[0], 1.0, 0.06), (rings[1], 1.5, -0.06)):
+            for j in range(size):
+                a = 2 * np.pi * (j + 0.3) / size
+                x, y = radius * np.cos(a), radius * np.sin(a)
+                vertices.append(apex + np.array([x, y, -0.05 + tilt * x]))
+            faces += [[base, first + j, first + (j + 1) % size] for j in range(size)]
+            first += size
+    vertices, faces = np.asarray(vertices, np.float32), np.asarray(faces, np.int32)
+    shuffle = rng.permutation(len(vertices))
+    return np.ascontiguousarray(vertices[shuffle]), np.argsort(shuffle).astype(np.int32)[faces]
+
+
+@pytest.mark.parametrize("rings", [(6, 4), (4, 6)])
+def test_a_near_vertex_of_two_closed_fans_keeps_them_apart(rings, queue):
+    """Fan rule: an apex of 10 corners in two closed fans, all near its
+    smooth normal, is not one fan (cln_one_fan: a walk back to its start
+    is one ring, whichever ring it starts in): each fan keeps its own
+    normal, as the reference has it; the cone rule gives every corner m."""
+    vertices, faces = _double_cones(30, seed=9, rings=rings)
+    for rule in clnormals.RULES:
+        topology = clnormals.Topology(faces, len(vertices))
+        options = {"crease_angle": 30.0, "rule": rule, "queue": queue}
+        results = [clnormals.corner_normals(vertices, topology, **options) for _ in "ab"]
+        assert constants_of(topology, queue.context).clusters() is not None
+        assert np.array_equal(*results)
+        assert_corners_match_reference(results[1], vertices, faces, 30.0, "area", rule)
+        per_apex = sum(rings)
+        split = angles_deg(results[1][0::per_apex, 0], results[1][rings[0] :: per_apex, 0])
+        assert split.min() > 1.0 if rule == "fan" else split.max() == 0.0, (rule, split.min(), split.max())
+
+
+@pytest.mark.parametrize("fan", [3, 4])
+def test_fan_rule_reads_each_vertexs_own_links_on_the_layout(fan, queue, monkeypatch):
     """The fan rule's cluster kernels read whether a vertex's links connect
     its corners by sequence index (sequence_connected): at bowtie centres in
     a shuffled order the layout's CPU and GPU forms split the two fans as
-    the reference does, with the first call's (CSR rows) bits."""
-    vertices, faces = _bowties(60, seed=8)
+    the reference does, with the first call's (CSR rows) bits.  Centres of
+    8 corners (two fans of 4) take the loop kernel, whose one walk around a
+    near vertex (cln_one_fan) must not take them for one fan."""
+    vertices, faces = _bowties(60, seed=8, fan=fan)
     options = {"crease_angle": 30.0, "rule": "fan"}
     results = []
     for cpu_form in (True, False):
@@ -553,8 +600,8 @@ def test_fan_rule_reads_each_vertexs_own_links_on_the_layout(queue, monkeypatch)
     assert np.array_equal(*results)
     # the premise: the two fans of each centre get normals a few degrees apart
     centre = faces[:, 0]
-    split = angles_deg(results[0][0::6, 0], results[0][3::6, 0])
-    assert np.all(centre[0::6] == centre[3::6]) and split.min() > 2.0
+    split = angles_deg(results[0][0 :: 2 * fan, 0], results[0][fan :: 2 * fan, 0])
+    assert np.all(centre[0 :: 2 * fan] == centre[fan :: 2 * fan]) and split.min() > 2.0
 
 
 def _union_jack(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -575,11 +622,11 @@ def _union_jack(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.mark.parametrize("rule", clnormals.RULES)
-def test_cone_rule_gives_smooth_vertices_of_many_corners_m_without_the_loop(rule, queue, monkeypatch):
-    """Cone rule: a vertex of more than SLOTS corners whose faces all lie
-    within half the crease angle of m takes m at every corner (stage 1
-    marks it so, by the lengths bound or face by face, and the loop kernel
-    skips it); the fan rule leaves every such vertex to the loop kernel.
+def test_smooth_vertices_of_many_corners_take_m_without_the_loop(rule, queue, monkeypatch):
+    """A vertex of more than SLOTS corners whose faces all lie within half
+    the crease angle of m takes m at every corner: stage 1 marks it so, by
+    the lengths bound or face by face, and the loop kernel skips it (the
+    fan rule once one walk shows its corners form one fan).
     The first call (CSR rows) and the layout's two forms agree on the kinds
     and the bits, and every result matches the reference."""
     vertices, faces = _union_jack(40, seed=3)
@@ -600,12 +647,11 @@ def test_cone_rule_gives_smooth_vertices_of_many_corners_m_without_the_loop(rule
     assert all(np.array_equal(k, kinds) for k, _ in outputs[1:])
     assert all(np.array_equal(r, results[0]) for r in results[1:])
     assert_corners_match_reference(results[0], vertices, faces, 30.0, "area", rule)
-    if rule == "fan":
-        assert np.all(kinds[many] == 2)
-        return
-    one = kinds[many] == 0
+    # cone rule: m at once (kind 0); fan rule: near, left to one walk in the loop kernel (kind 3)
+    assert set(np.unique(kinds[many])) == ({0, 2} if rule == "cone" else {2, 3})
+    one = kinds[many] != 2
     assert 0.2 < one.mean() < 0.9  # the premise: both kinds among them
-    # their corners carry the vertex normals' bits
+    # their corners carry the vertex normals' bits (every one is inside the grid: one fan)
     smooth = clnormals.vertex_normals(vertices, topology, queue=queue)
     for k in range(3):
         at = np.isin(faces[:, k], many[one])
