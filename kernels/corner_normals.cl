@@ -294,15 +294,17 @@ CLN_INLINE void cln_crease_vertex(int v, CLN_POSITIONS positions, __global const
 
 /* Stage 1b: corner_normals_crease -- the corners of the vertices that
  * stage 1 marked CLN_PER_SLOT (cln_crease_vertex), each work-item looking
- * through the kinds of `span` consecutive vertices: ~1% of vertices need
+ * through `span` consecutive kinds: ~1% of vertices need
  * it, and a CPU runs one work-item per vertex at a few ns each even when
  * it returns at once (span 1 elsewhere: one work-item per vertex).
- * One work-item per span internal vertices (global size may exceed that).
+ * One work-item per span kinds (global size may exceed that).
  * inputs   positions, slots, slot_links   as for stage 1
  *          csr_offsets  (V + 1,) int, csr_corners (3F,) int: the CSR, whose
  *                       row order is the slot order
  *          face_order   (F,) int, caller face of internal face f (CLN_FACE_ORDER)
- *          kinds        from stage 1
+ *          kinds        from stage 1: by internal vertex, or by sequence index
+ *                       when by_sequence (the cluster kernels), sequence (V,)
+ *                       int then giving each index's vertex (else unread)
  *          n_slots      CLN_SLOTS (see the cone rule's loop)
  * outputs  normals      (3F * 3) float, the rows of CLN_PER_SLOT vertices' corners
  */
@@ -313,6 +315,8 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
                                     __global const int *csr_corners,
                                     __global const int *face_order,
                                     __global const uchar *kinds,
+                                    __global const int *sequence,
+                                    const int by_sequence,
                                     // outputs
                                     __global float *normals,
                                     const float threshold,
@@ -322,10 +326,10 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
 {
     int first = (int)get_global_id(0) * span;
     int last = first < n_vertices - span ? first + span : n_vertices;
-    for (int v = first; v < last; ++v)
-        if (kinds[v] == CLN_PER_SLOT)
-            cln_crease_vertex(v, positions, slots, CLN_FAN_ARGUMENT(slot_links) csr_offsets, csr_corners, face_order,
-                              normals, threshold, n_slots, n_vertices);
+    for (int i = first; i < last; ++i)
+        if (kinds[i] == CLN_PER_SLOT)
+            cln_crease_vertex(by_sequence ? sequence[i] : i, positions, slots, CLN_FAN_ARGUMENT(slot_links) csr_offsets,
+                              csr_corners, face_order, normals, threshold, n_slots, n_vertices);
 }
 
 /* Stage 2: corner_normals_scatter -- stage 1's m to every corner, in
@@ -441,8 +445,10 @@ CLN_INLINE bool cln_one_fan(__global const int *links, int c, int degree)
  *                      corner at v across c's out-edge v -> faces[f, k+1], or -1
  *          face_order  (F,) int, caller face of internal face f (CLN_FACE_ORDER)
  *          vertices    (n_listed,) int, internal vertex ids
- *          kinds       from stage 1: a vertex it marked CLN_ONE_NORMAL is
- *                      skipped (the scatter gave its rows m)
+ *          kinds       from stage 1 (by vertex, or by sequence index through
+ *                      rank (V,) int when by_sequence): a vertex marked
+ *                      CLN_ONE_NORMAL is skipped (the scatter gave its rows
+ *                      m), and so is a CLN_LOOP_NEAR one that forms one fan
  * outputs  normals     (3F * 3) float, the rows of those vertices' corners
  * CLN_FAN 0: cone rule, 1: fan rule (walk around v from c through the
  * out-edges until a sharp edge or back at c; then, for an open fan,
@@ -456,6 +462,8 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
                                   __global const int *face_order,
                                   __global const int *vertices,
                                   __global const uchar *kinds,
+                                  __global const int *rank,
+                                  const int by_sequence,
                                   // outputs
                                   __global float *normals,
                                   const float threshold,
@@ -466,7 +474,7 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
         return;
     int v = vertices[i];
     int start = offsets[v], end = offsets[v + 1];
-    uchar kind = kinds[v];
+    uchar kind = kinds[by_sequence ? rank[v] : v];
     if (kind == CLN_ONE_NORMAL) /* the cone rule's near vertices: m in every row already */
         return;
 #if CLN_FAN

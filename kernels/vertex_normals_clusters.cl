@@ -740,14 +740,15 @@ CLN_INLINE uchar cln_corner_kind(int degree, bool near, bool linked)
     return near && linked ? CLN_ONE_NORMAL : CLN_PER_SLOT;
 }
 
-/* Stage 1's outputs for vertex v: its kind at kinds[v], and m at row `at`
- * of vertex_normals (v in the rows kernel; the sequence index in the
- * cluster kernels, so that a cluster's stores are consecutive: ~4 ms of
- * stage 1 at 2.22M against stores by caller id). */
-CLN_INLINE void cln_store_corner_stage(int v, int at, uchar kind, __global uchar *kinds,
-                                       __global float *vertex_normals, float mx, float my, float mz)
+/* Stage 1's outputs for a vertex: its kind at kinds[at] and m at row `at`
+ * of vertex_normals, `at` its id in the rows kernel and its sequence index
+ * in the cluster kernels, so that a cluster's stores are consecutive (~4 ms
+ * of stage 1 at 2.22M for m, as much again for the kinds, against stores
+ * by caller id). */
+CLN_INLINE void cln_store_corner_stage(int at, uchar kind, __global uchar *kinds, __global float *vertex_normals,
+                                       float mx, float my, float mz)
 {
-    kinds[v] = kind;
+    kinds[at] = kind;
     vertex_normals[3 * at] = mx;
     vertex_normals[3 * at + 1] = my;
     vertex_normals[3 * at + 2] = mz;
@@ -784,7 +785,7 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
         }
     }
     bool linked = degree > CLN_SLOTS || CLN_CONNECTED(i);
-    cln_store_corner_stage(v, i, cln_corner_kind(degree, near, linked), kinds, vertex_normals, mx, my, mz);
+    cln_store_corner_stage(i, cln_corner_kind(degree, near, linked), kinds, vertex_normals, mx, my, mz);
 }
 
 /* corner_normals_clusters -- corner_normals_fused's outputs from the cluster
@@ -795,8 +796,8 @@ CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets
  * corners), else CLN_PER_SLOT.  Launched as vertex_normals_clusters.
  * inputs   as vertex_normals_clusters; connected (V,) uchar by sequence
  *          index (sequence_connected), fan rule only
- * outputs  kinds (V,) uchar by caller id; vertex_normals (V * 3) float by
- *          sequence index (rows_in_sequence maps the corners to them);
+ * outputs  kinds (V,) uchar and vertex_normals (V * 3) float, by sequence
+ *          index (corner_maps: rows_in_sequence maps the corners to them);
  *          every owned vertex
  */
 __kernel void corner_normals_clusters(__global const float *positions, __global const int2 *ranges,
@@ -900,7 +901,7 @@ __kernel void corner_normals_rows(CLN_POSITIONS positions, __global const int *c
         }
     }
     bool linked = degree > CLN_SLOTS || CLN_LINKS_CONNECTED(v);
-    cln_store_corner_stage(v, v, cln_corner_kind(degree, near, linked), kinds, vertex_normals, mx, my, mz);
+    cln_store_corner_stage(v, cln_corner_kind(degree, near, linked), kinds, vertex_normals, mx, my, mz);
 }
 
 #if CLN_FAN
@@ -949,12 +950,14 @@ __kernel void rows_in_sequence(__global const int *row_vertex, __global const in
 }
 
 /* corner_kinds_listed -- CLN_LOOP for the vertices no cluster takes (every
- * one has more than 6 corners: a 1-ring of at most 6 faces always fits).
+ * one has more than 6 corners: a 1-ring of at most 6 faces always fits),
+ * at their sequence index (rank, from sequence_rank).
  * One work-item per listed vertex (global size may exceed n_listed). */
-__kernel void corner_kinds_listed(__global const int *listed, __global uchar *kinds, const int n_listed)
+__kernel void corner_kinds_listed(__global const int *listed, __global const int *rank, __global uchar *kinds,
+                                  const int n_listed)
 {
     int i = get_global_id(0);
     if (i < n_listed)
-        kinds[listed[i]] = CLN_LOOP;
+        kinds[rank[listed[i]]] = CLN_LOOP;
 }
 #endif /* CLN_FAN */

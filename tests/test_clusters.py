@@ -452,7 +452,7 @@ def test_both_forms_normalize_sums_of_any_scale_alike(weighting, queue, monkeypa
 def _corner_stage_outputs(queue, topology, vertices, options) -> tuple[np.ndarray, np.ndarray]:
     """A corner call's stage-1 outputs, read from its workspace: each
     vertex's kind (0: every corner takes m) and m, by vertex (the cluster
-    kernels leave m by sequence index: mapped back here)."""
+    kernels leave both by sequence index: mapped back here)."""
     from clnormals.backends.opencl.device_topology import shared_workspace
 
     clnormals.corner_normals(vertices, topology, queue=queue, **options)
@@ -461,9 +461,10 @@ def _corner_stage_outputs(queue, topology, vertices, options) -> tuple[np.ndarra
     kinds = _read(queue, workspace.scratch("corner_kinds", n), np.uint8, n)
     smooth = _read(queue, workspace.scratch("corner_vertex_normals", 12 * n), np.float32, 3 * n).reshape(-1, 3)
     if layout is not None:
-        by_vertex = np.full_like(smooth, np.nan)
-        by_vertex[_read(queue, layout.buffers["sequence"], np.int32, n)] = smooth
-        smooth = by_vertex
+        sequence = _read(queue, layout.buffers["sequence"], np.int32, n)
+        by_vertex, kinds_by_vertex = np.full_like(smooth, np.nan), np.full_like(kinds, 255)
+        by_vertex[sequence], kinds_by_vertex[sequence] = smooth, kinds
+        smooth, kinds = by_vertex, kinds_by_vertex
     return kinds, smooth
 
 
@@ -656,3 +657,24 @@ def test_smooth_vertices_of_many_corners_take_m_without_the_loop(rule, queue, mo
     for k in range(3):
         at = np.isin(faces[:, k], many[one])
         assert np.array_equal(results[0][at, k], smooth[faces[at, k]])
+
+
+@pytest.mark.parametrize("rule", clnormals.RULES)
+def test_corner_normals_of_listed_vertices(rule, queue):
+    """Vertices no cluster takes (a face repeated 300 times) get CLN_LOOP at
+    their sequence index (corner_kinds_listed, through the rank) and the
+    loop kernel's corners: the reference's, and the first call's bits."""
+    sphere = trimesh.creation.icosphere(subdivisions=2)
+    vertices = sphere.vertices.astype(np.float32)
+    faces = np.vstack([sphere.faces, np.repeat(sphere.faces[:1], 300, axis=0)]).astype(np.int32)
+    topology = clnormals.Topology(faces, len(vertices))
+    options = {"crease_angle": 30.0, "rule": rule}
+    first = clnormals.corner_normals(vertices, topology, queue=queue, **options)
+    kinds, _ = _corner_stage_outputs(queue, topology, vertices, options)
+    layout = constants_of(topology, queue.context).clusters()
+    assert layout is not None and layout.n_listed >= 3
+    listed = _read(queue, layout.buffers["listed"], np.int32, layout.n_listed)
+    assert np.all(kinds[listed] == 2)
+    on_layout = clnormals.corner_normals(vertices, topology, queue=queue, **options)
+    assert np.array_equal(first, on_layout)
+    assert_corners_match_reference(on_layout, vertices, faces, 30.0, "area", rule)

@@ -563,14 +563,15 @@ def _sequence_connected(
         return connected
 
 
-def corner_rows(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_vertices: int, n_rows: int):
-    """The sequence index of each output row's vertex, (3F,) int32 on the
-    device, for the scatter after corner_normals_clusters (whose m is by
-    sequence index): made once per layout and waited for, like
-    _sequence_connected."""
+def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_vertices: int, n_rows: int):
+    """What reads corner_normals_clusters' outputs (kinds and m by sequence
+    index) needs, made once per layout and waited for, like
+    _sequence_connected: ``{"row_sequence": (3F,) int32, the sequence index
+    of each output row's vertex (the scatter); "rank": (V,) int32, each
+    vertex's sequence index (the loop kernel, corner_kinds_listed);
+    "sequence": (V,) int32, each index's vertex (the crease kernel)}``."""
     with _connected_lock:
-        row_sequence = layout.buffers.get("row_sequence")
-        if row_sequence is None:
+        if "row_sequence" not in layout.buffers:
             program = _program(queue.context, "area", True, CLN_FAN=0)
             rank = buffers.new_buffer(queue.context, 4 * n_vertices)
             buffers.poison(queue, rank, 4 * n_vertices)
@@ -581,8 +582,9 @@ def corner_rows(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Bu
             buffers.poison(queue, row_sequence, 4 * n_rows)
             arguments = (row_vertex, rank, row_sequence, np.int32(n_rows))
             buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments, wait_for=[ranked]).wait()
+            layout.buffers["rank"] = rank
             layout.buffers["row_sequence"] = row_sequence
-        return row_sequence
+        return {name: layout.buffers[name] for name in ("row_sequence", "rank", "sequence")}
 
 
 def enqueue_corner_stage(
@@ -605,9 +607,9 @@ def enqueue_corner_stage(
     ``layout`` when given, else from the CSR (corner_normals_rows).
 
     positions : (V * 3) float32, packed (caller order = internal order)
-    kinds : (V,) uint8 by vertex (output)
-    vertex_normals : (V * 3) float32 (output): by vertex from the CSR, by
-        sequence index from ``layout`` (corner_rows maps the rows to them)
+    kinds : (V,) uint8, vertex_normals : (V * 3) float32 (outputs): by
+        vertex from the CSR, by sequence index from ``layout`` (whose
+        corner_maps must have been made)
     Returns the last event."""
     program = _program(queue.context, weighting, True, CLN_FAN=int(rule == "fan"))
     links = (constants["slot_links"],) if rule == "fan" else ()
@@ -653,6 +655,7 @@ def enqueue_corner_stage(
             queue,
             layout.n_listed,
             b["listed"],
+            b["rank"],
             kinds,
             np.int32(layout.n_listed),
             wait_for=[event] if event is not None else wait_for,

@@ -100,6 +100,7 @@ def enqueue_corner_normals(
     # (the cone rule reads none, and its Topology never builds it)
     slot_links = (constants["slot_links"],) if rule == "fan" else ()
     row_vertex = constants["row_vertex"]  # the vertex of each output row whose m it takes
+    by_sequence = None  # (sequence, rank) when stage 1 leaves its outputs by sequence index
     vertex_normals = scratch("corner_vertex_normals", 12 * n_vertices)
     buffers.poison(queue, vertex_normals, 12 * n_vertices)
     if workspace.reordered:  # the cluster kernels read and write caller ids: the fused stage here
@@ -119,8 +120,9 @@ def enqueue_corner_normals(
         )
     else:  # the vertex-normal kernels' terms: smooth corners get vertex_normals' bits
         layout = constants.clusters()
-        if layout is not None and layout.n_clusters:  # m by sequence index
-            row_vertex = clusters.corner_rows(queue, layout, row_vertex, n_vertices, n_rows)
+        if layout is not None:  # kinds and m by sequence index
+            maps = clusters.corner_maps(queue, layout, row_vertex, n_vertices, n_rows)
+            row_vertex, by_sequence = maps["row_sequence"], (maps["sequence"], maps["rank"])
         stage1 = clusters.enqueue_corner_stage(
             queue,
             topology,
@@ -157,6 +159,8 @@ def enqueue_corner_normals(
         constants["csr_corners"],
         constants["face_order"],
         kinds,
+        by_sequence[0] if by_sequence else row_vertex,  # an int buffer, unread without by_sequence
+        np.int32(by_sequence is not None),
         normals,
         threshold(crease_angle),
         np.int32(SLOTS),
@@ -179,6 +183,8 @@ def enqueue_corner_normals(
             constants["face_order"],
             constants["overflow_vertices"],
             kinds,
+            by_sequence[1] if by_sequence else row_vertex,  # unread without by_sequence
+            np.int32(by_sequence is not None),
             normals,
             threshold(crease_angle),
             np.int32(n_listed),
