@@ -3,9 +3,9 @@ kernels/vertex_normals_clusters.cl; docs/algorithms.md, "Clusters").
 
 A cluster is up to ``group`` vertices that sit together in space (a range
 of their Morton order) with the triangles touching them and a table of the
-vertices those triangles use (<= the device's Limits.table, so 10-bit local ids).  One
-work-group per cluster gathers the table's positions into local memory
-once, computes each triangle's terms once, and sums them per owned vertex
+vertices those triangles use (<= the device's Limits.table: 10-bit local
+ids).  One work-group per cluster gathers the table's positions into local
+memory once, computes each triangle's terms once, and sums them per owned vertex
 in the vertex's CSR order; the few vertices whose 1-ring alone passes the
 limits are summed by a per-vertex kernel with the same terms in the same
 order.  So the result is independent of the cut: the same bits whatever
@@ -286,7 +286,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         "triangles": packed.triangles,
         "entry_offsets": entry_offsets_buffer,
         "entries": entries,
-        "sequence": sequence_buffer,  # for sequence_connected (the fan rule)
+        "sequence": sequence_buffer,  # for the corner stage's maps (corner_maps, _sequence_connected)
     }
     listed_vertices = sequence[np.concatenate(listed)]
     layout_buffers.update(_listed_buffers(queue, topology, listed_vertices))
@@ -543,48 +543,59 @@ def enqueue_vertex_normals(
     return done or events
 
 
-_connected_lock = threading.Lock()
+_made_lock = threading.Lock()
+
+
+def _made_once(layout: ClusterLayout, names: tuple[str, ...], make) -> dict[str, cl.Buffer]:
+    """``layout.buffers[name]`` for each of ``names``, made by ``make()`` (a
+    dict of buffers, its kernels waited for: a caller on another queue may
+    read them next) on the first request, under a lock; later requests
+    take no lock."""
+    if not all(name in layout.buffers for name in names):
+        with _made_lock:
+            if not all(name in layout.buffers for name in names):
+                layout.buffers.update(make())
+    return {name: layout.buffers[name] for name in names}
 
 
 def _sequence_connected(
     queue: cl.CommandQueue, program, layout: ClusterLayout, slot_links: cl.Buffer, n_vertices: int
 ) -> cl.Buffer:
     """The fan rule's connected bit of each vertex by sequence index, (V,)
-    uint8 on the device: made once per layout, and waited for (a caller on
-    another queue may read it next)."""
-    with _connected_lock:
-        connected = layout.buffers.get("sequence_connected")
-        if connected is None:
-            connected = buffers.new_buffer(queue.context, n_vertices)
-            buffers.poison(queue, connected, n_vertices)
-            arguments = (layout.buffers["sequence"], slot_links, connected, np.int32(n_vertices))
-            buffers.launch(program["sequence_connected"], queue, n_vertices, *arguments).wait()
-            layout.buffers["sequence_connected"] = connected
-        return connected
+    uint8 on the device, made once per layout."""
+
+    def make() -> dict[str, cl.Buffer]:
+        connected = buffers.new_buffer(queue.context, n_vertices)
+        buffers.poison(queue, connected, n_vertices)
+        arguments = (layout.buffers["sequence"], slot_links, connected, np.int32(n_vertices))
+        buffers.launch(program["sequence_connected"], queue, n_vertices, *arguments).wait()
+        return {"sequence_connected": connected}
+
+    return _made_once(layout, ("sequence_connected",), make)["sequence_connected"]
 
 
 def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_vertices: int, n_rows: int):
     """What reads corner_normals_clusters' outputs (kinds and m by sequence
-    index) needs, made once per layout and waited for, like
-    _sequence_connected: ``{"row_sequence": (3F,) int32, the sequence index
-    of each output row's vertex (the scatter); "rank": (V,) int32, each
-    vertex's sequence index (the loop kernel, corner_kinds_listed);
-    "sequence": (V,) int32, each index's vertex (the crease kernel)}``."""
-    with _connected_lock:
-        if "row_sequence" not in layout.buffers:
-            program = _program(queue.context, "area", True, CLN_FAN=0)
-            rank = buffers.new_buffer(queue.context, 4 * n_vertices)
-            buffers.poison(queue, rank, 4 * n_vertices)
-            ranked = buffers.launch(
-                program["sequence_rank"], queue, n_vertices, layout.buffers["sequence"], rank, np.int32(n_vertices)
-            )
-            row_sequence = buffers.new_buffer(queue.context, 4 * n_rows)
-            buffers.poison(queue, row_sequence, 4 * n_rows)
-            arguments = (row_vertex, rank, row_sequence, np.int32(n_rows))
-            buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments, wait_for=[ranked]).wait()
-            layout.buffers["rank"] = rank
-            layout.buffers["row_sequence"] = row_sequence
-        return {name: layout.buffers[name] for name in ("row_sequence", "rank", "sequence")}
+    index) needs, made once per layout: ``{"row_sequence": (3F,) int32, the
+    sequence index of each output row's vertex (the scatter); "rank": (V,)
+    int32, each vertex's sequence index (the loop kernel,
+    corner_kinds_listed); "sequence": (V,) int32, each index's vertex (the
+    crease kernel)}``."""
+
+    def make() -> dict[str, cl.Buffer]:
+        program = _program(queue.context, "area", True, CLN_FAN=0)
+        rank = buffers.new_buffer(queue.context, 4 * n_vertices)
+        buffers.poison(queue, rank, 4 * n_vertices)
+        ranked = buffers.launch(
+            program["sequence_rank"], queue, n_vertices, layout.buffers["sequence"], rank, np.int32(n_vertices)
+        )
+        row_sequence = buffers.new_buffer(queue.context, 4 * n_rows)
+        buffers.poison(queue, row_sequence, 4 * n_rows)
+        arguments = (row_vertex, rank, row_sequence, np.int32(n_rows))
+        buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments, wait_for=[ranked]).wait()
+        return {"rank": rank, "row_sequence": row_sequence}
+
+    return _made_once(layout, ("row_sequence", "rank", "sequence"), make)
 
 
 def enqueue_corner_stage(
