@@ -332,15 +332,28 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
                               csr_corners, face_order, normals, threshold, n_slots, n_vertices);
 }
 
+/* One row of corner_normals_scatter: m of vertex v to row r. */
+CLN_INLINE void cln_scatter_row(int r, int v, __global const float *vertex_normals, __global float *normals)
+{
+    normals[3 * r] = vertex_normals[3 * v];
+    normals[3 * r + 1] = vertex_normals[3 * v + 1];
+    normals[3 * r + 2] = vertex_normals[3 * v + 2];
+}
+
 /* Stage 2: corner_normals_scatter -- stage 1's m to every corner, in
  * output order (sequential stores).  It runs before corner_normals_crease
  * and corner_normals_loop, which overwrite the rows of the vertices whose
  * corners do not all take m (so no row needs a test here).
- * One work-item per output row r = f * 3 + k, corner k of caller face f
- * (global size may exceed 3F).
- * inputs   row_vertex      (3F,) int, internal vertex of corner r
+ * One work-item per four output rows 4i .. 4i + 3 (row r = f * 3 + k is
+ * corner k of caller face f; global size may exceed n_rows / 4): their 48
+ * bytes as three float4 stores (row by row, three scalar stores each, the
+ * kernel took ~1.3x as long here; streaming stores gained nothing more),
+ * and the last n_rows % 4 rows one by one.
+ * inputs   row_vertex      (3F,) int, the vertex of corner r's m
  *          vertex_normals  (V * 3) float, from stage 1
- * outputs  normals         (3F * 3) float, every row
+ * outputs  normals         (3F * 3) float, every row; 16-byte aligned (as
+ *                          every OpenCL buffer is, and buffers.HostOutput
+ *                          wraps only aligned arrays)
  */
 __kernel void corner_normals_scatter(__global const int *row_vertex,
                                      __global const float *vertex_normals,
@@ -348,20 +361,32 @@ __kernel void corner_normals_scatter(__global const int *row_vertex,
                                      __global float *normals,
                                      const int n_rows)
 {
-    int r = get_global_id(0);
-    if (r >= n_rows)
-        return;
+    int r = 4 * get_global_id(0);
+    const __global float *m = vertex_normals;
+    if (r + 4 <= n_rows) {
 #if CLN_PREFETCH
-    /* the stage-1 row of the corner 512 rows ahead: a CPU's gathers by
-     * vertex otherwise wait on memory one by one */
-    if (r + 512 < n_rows)
-        __builtin_prefetch(vertex_normals + 3 * row_vertex[r + 512]);
+        /* the stage-1 rows of the corners 512 rows ahead: a CPU's gathers
+         * by vertex otherwise wait on memory one by one */
+        if (r + 516 <= n_rows) {
+            __builtin_prefetch(m + 3 * row_vertex[r + 512]);
+            __builtin_prefetch(m + 3 * row_vertex[r + 513]);
+            __builtin_prefetch(m + 3 * row_vertex[r + 514]);
+            __builtin_prefetch(m + 3 * row_vertex[r + 515]);
+        }
 #endif
-    int v = row_vertex[r];
-    /* scalar loads and stores: vload3/vstore3 measured ~1.5x slower here */
-    normals[3 * r] = vertex_normals[3 * v];
-    normals[3 * r + 1] = vertex_normals[3 * v + 1];
-    normals[3 * r + 2] = vertex_normals[3 * v + 2];
+        int a = 3 * row_vertex[r], b = 3 * row_vertex[r + 1], c = 3 * row_vertex[r + 2], d = 3 * row_vertex[r + 3];
+        __global float4 *out = (__global float4 *)(normals + 3 * r);
+        out[0] = (float4)(m[a], m[a + 1], m[a + 2], m[b]);
+        out[1] = (float4)(m[b + 1], m[b + 2], m[c], m[c + 1]);
+        out[2] = (float4)(m[c + 2], m[d], m[d + 1], m[d + 2]);
+    }
+    else
+        for (; r < n_rows; ++r) {
+            int v = 3 * row_vertex[r];
+            normals[3 * r] = m[v];
+            normals[3 * r + 1] = m[v + 1];
+            normals[3 * r + 2] = m[v + 2];
+        }
 }
 
 /* ---- vertices with more than CLN_SLOTS corners: loops over the CSR ---- */

@@ -329,6 +329,28 @@ def test_out_argument_is_written_and_returned(queue):
         assert_corners_match_reference(out, vertices, faces, 30.0, "area", "cone")
 
 
+@pytest.mark.parametrize("offset", [4, 8, 12])
+@pytest.mark.parametrize("rule", RULES)
+def test_out_off_the_vector_alignment_gets_the_same_bits(offset, rule, queue):
+    """An out array a few bytes into a larger buffer (not 16-byte aligned:
+    corner_normals_scatter stores float4 rows) is written through a copy,
+    with the bits of an aligned one, on the first call and on the layout's;
+    3F % 4 != 0, so the scatter's last rows are the one-by-one tail."""
+    vertices, faces = procedural_mesh(8001, seed=21)
+    assert 36 * len(faces) > 256 * 1024 and (3 * len(faces)) % 4
+    topology = clnormals.Topology(faces, len(vertices))
+    raw = np.zeros(36 * len(faces) + 64, np.uint8)
+    start = -raw.ctypes.data % 16 + offset
+    out = raw[start : start + 36 * len(faces)].view(np.float32).reshape(len(faces), 3, 3)
+    assert out.ctypes.data % 16 == offset
+    for _ in range(2):  # the second call runs stage 1 on the cluster layout
+        out[...] = np.nan
+        aligned = clnormals.corner_normals(vertices, topology, crease_angle=20.0, rule=rule, queue=queue)
+        result = clnormals.corner_normals(vertices, topology, crease_angle=20.0, rule=rule, queue=queue, out=out)
+        assert result is out and np.array_equal(out, aligned)
+    assert_corners_match_reference(out, vertices, faces, 20.0, "area", rule)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "error", "message"),
     [

@@ -38,6 +38,12 @@ not a map of the host array: measured on PoCL here, a 1,024-vertex call took
 0.11-0.14 ms that way against 0.17-0.18 with the map and unmap, still
 0.38 against 0.43 ms at 16k vertices, and the two tied at 36k (432 KB)."""
 
+WRAP_ALIGNMENT = 16
+"""A host array is written in place only where its address is a multiple of
+this: kernels store float4 rows into their outputs (corner_normals_scatter),
+and every OpenCL buffer of their own is aligned at least as far.  Another
+array (a view a few bytes into a larger one) gets a device buffer and a copy."""
+
 launch_lock = threading.Lock()
 """Kernel objects are shared by every caller: setting a kernel's arguments
 and enqueueing it must not interleave with another thread's (``launch``)."""
@@ -230,8 +236,9 @@ class HostOutput:
     """A host array and the device buffer kernels write it through.
 
     On a device that shares host memory the kernels write the array itself,
-    and a map after them makes it visible; elsewhere, and for a result of
-    at most SMALL_RESULT_BYTES, the result is copied back.  ``finish`` does
+    and a map after them makes it visible; elsewhere, for a result of at
+    most SMALL_RESULT_BYTES, and for an array not WRAP_ALIGNMENT-aligned,
+    the result is copied back.  ``finish`` does
     that without waiting (the pipeline), ``fetch`` waits (a one-shot call:
     a pipeline of depth one).  Not poisoned here: the enqueue function that
     writes a buffer poisons it.
@@ -241,7 +248,11 @@ class HostOutput:
         """``array``: C-contiguous, every element written by the kernels."""
         self.queue = queue
         self.array = array
-        self.zero_copy = shares_host_memory(queue.device) and array.nbytes > SMALL_RESULT_BYTES
+        self.zero_copy = (
+            shares_host_memory(queue.device)
+            and array.nbytes > SMALL_RESULT_BYTES
+            and array.ctypes.data % WRAP_ALIGNMENT == 0
+        )
         flags = cl.mem_flags.READ_WRITE  # some kernels finish rows in a second pass
         self.empty = array.nbytes == 0
         if self.empty:  # nothing to hand over; a valid kernel argument all the same

@@ -140,7 +140,7 @@ def enqueue_corner_normals(
     scattered = buffers.launch(
         kernel("corner_normals_scatter"),
         queue,
-        n_rows,
+        -(-n_rows // 4),  # four rows a work-item
         row_vertex,
         vertex_normals,
         normals,
