@@ -725,6 +725,17 @@ CLN_INLINE bool cln_lengths_keep_smooth(float squared, float total, float least,
            (total - CLN_SQRT(squared)) + 1e-5f * total < (1.0f - h) * least;
 }
 
+#if CLN_LANES == 8
+/* cln_lengths_keep_smooth, 8 lanes (the same expressions, so the same
+ * decisions) */
+CLN_INLINE int8 cln_lengths_keep_smooth8(float8 squared, float8 total, float8 least, float half_threshold_squared)
+{
+    float h = CLN_SQRT(half_threshold_squared);
+    return squared >= FLT_MIN & squared <= 1e30f & total <= 1e15f &
+           (total - cln_sqrt8(squared)) + 1e-5f * total < (1.0f - h) * least;
+}
+#endif
+
 /* A vertex's kind from its degree, whether each of its faces is within half
  * the crease angle of m (`near`) and, fan rule, whether its slot links
  * connect its corners (`linked`, for at most CLN_SLOTS corners).  A vertex of more
@@ -821,10 +832,29 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
         float x[8], y[8], z[8], total[8], least[8], squared[8];
         cln_eight_normals(first, count, entry_offsets, entries, terms, weights, x, y, z, total, least, squared);
+        /* the vertices of at most CLN_SLOTS corners (and, fan rule,
+         * connected) that the lengths show near m: CLN_ONE_NORMAL, the
+         * test for eight at a time; the others (~4% at 30 degrees), and
+         * all of a last short eight, through cln_corner_stage (one vertex
+         * at a time, all of them: ~3-7 ms more of ~40 at 2.22M) */
+        int near[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+        if (count == 8) {
+            int8 degrees = vload8(0, entry_offsets + first + 1) - vload8(0, entry_offsets + first);
+            int8 keeps = cln_lengths_keep_smooth8(cln_pack8(squared), cln_pack8(total), cln_pack8(least),
+                                                  half_threshold_squared) & (degrees <= CLN_SLOTS);
+#if CLN_FAN
+            keeps &= convert_int8(vload8(0, connected + first)) != 0;
+#endif
+            near[0] = keeps.s0, near[1] = keeps.s1, near[2] = keeps.s2, near[3] = keeps.s3, near[4] = keeps.s4,
+            near[5] = keeps.s5, near[6] = keeps.s6, near[7] = keeps.s7;
+        }
         for (int j = 0; j < count; ++j) {
-            int v = table[table_start + v8 + j];
-            cln_corner_stage(first + j, v, entry_offsets, entries, terms, CLN_CONNECTED_ARGUMENT kinds,
-                             vertex_normals, x[j], y[j], z[j], total[j], least[j], squared[j], half_threshold_squared);
+            if (near[j])
+                cln_store_corner_stage(first + j, CLN_ONE_NORMAL, kinds, vertex_normals, x[j], y[j], z[j]);
+            else
+                cln_corner_stage(first + j, table[table_start + v8 + j], entry_offsets, entries, terms,
+                                 CLN_CONNECTED_ARGUMENT kinds, vertex_normals, x[j], y[j], z[j], total[j], least[j],
+                                 squared[j], half_threshold_squared);
         }
     }
 #else
