@@ -332,14 +332,6 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
                               csr_corners, face_order, normals, threshold, n_slots, n_vertices);
 }
 
-/* One row of corner_normals_scatter: m of vertex v to row r. */
-CLN_INLINE void cln_scatter_row(int r, int v, __global const float *vertex_normals, __global float *normals)
-{
-    normals[3 * r] = vertex_normals[3 * v];
-    normals[3 * r + 1] = vertex_normals[3 * v + 1];
-    normals[3 * r + 2] = vertex_normals[3 * v + 2];
-}
-
 /* Stage 2: corner_normals_scatter -- stage 1's m to every corner, in
  * output order (sequential stores).  It runs before corner_normals_crease
  * and corner_normals_loop, which overwrite the rows of the vertices whose

@@ -826,17 +826,17 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
 #if CLN_LANES == 8
-    /* vertex_normals_clusters' m, eight at a time, then each vertex's test */
+    /* vertex_normals_clusters' m, eight at a time, then their test */
     int v8 = 8 * l;
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
         float x[8], y[8], z[8], total[8], least[8], squared[8];
         cln_eight_normals(first, count, entry_offsets, entries, terms, weights, x, y, z, total, least, squared);
         /* the vertices of at most CLN_SLOTS corners (and, fan rule,
-         * connected) that the lengths show near m: CLN_ONE_NORMAL, the
-         * test for eight at a time; the others (~4% at 30 degrees), and
-         * all of a last short eight, through cln_corner_stage (one vertex
-         * at a time, all of them: ~3-7 ms more of ~40 at 2.22M) */
+         * connected) that the lengths show near m are CLN_ONE_NORMAL, by
+         * one float8 test; the others (~4% at 30 degrees), and all of a
+         * last short eight, go through cln_corner_stage one at a time
+         * (every vertex that way took ~3-7 ms more of ~40 at 2.22M) */
         int near[8] = {0, 0, 0, 0, 0, 0, 0, 0};
         if (count == 8) {
             int8 degrees = vload8(0, entry_offsets + first + 1) - vload8(0, entry_offsets + first);

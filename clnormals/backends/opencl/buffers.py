@@ -238,10 +238,9 @@ class HostOutput:
     On a device that shares host memory the kernels write the array itself,
     and a map after them makes it visible; elsewhere, for a result of at
     most SMALL_RESULT_BYTES, and for an array not WRAP_ALIGNMENT-aligned,
-    the result is copied back.  ``finish`` does
-    that without waiting (the pipeline), ``fetch`` waits (a one-shot call:
-    a pipeline of depth one).  Not poisoned here: the enqueue function that
-    writes a buffer poisons it.
+    the result is copied back.  ``finish`` does that without waiting (the
+    pipeline), ``fetch`` waits (a one-shot call: a pipeline of depth one).
+    Not poisoned here: the enqueue function that writes a buffer poisons it.
     """
 
     def __init__(self, queue: cl.CommandQueue, array: np.ndarray):
