@@ -765,12 +765,12 @@ CLN_INLINE void cln_store_corner_stage(int at, uchar kind, __global uchar *kinds
     vertex_normals[3 * at + 2] = mz;
 }
 
-/* Stage 1's outputs for owned vertex i (sequence index; caller id v) with
+/* Stage 1's outputs for owned vertex i (its sequence index) with
  * smooth normal m: its kind (cln_corner_kind; whether each of its faces
  * keeps it on m shown by its terms' lengths, or else tested face by face)
  * and m.  total, least, squared: from cln_cluster_sum and S
  * (cln_lengths_keep_smooth). */
-CLN_INLINE void cln_corner_stage(int i, int v, __global const int *entry_offsets, __global const ushort *entries,
+CLN_INLINE void cln_corner_stage(int i, __global const int *entry_offsets, __global const ushort *entries,
                                  __local const float4 *terms, CLN_CONNECTED_PARAMETER __global uchar *kinds,
                                  __global float *vertex_normals, float mx,
                                  float my, float mz, float total, float least, float squared,
@@ -821,8 +821,8 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
                                       const float half_threshold_squared)
 {
     CLN_CLUSTER_LOCALS;
-    int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets,
-                                        triangles, px, py, pz, terms, weights);
+    cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles, px, py, pz, terms,
+                      weights); /* stage 1 stores by sequence index: the table start unused */
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
 #if CLN_LANES == 8
@@ -852,9 +852,9 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
             if (near[j])
                 cln_store_corner_stage(first + j, CLN_ONE_NORMAL, kinds, vertex_normals, x[j], y[j], z[j]);
             else
-                cln_corner_stage(first + j, table[table_start + v8 + j], entry_offsets, entries, terms,
-                                 CLN_CONNECTED_ARGUMENT kinds, vertex_normals, x[j], y[j], z[j], total[j], least[j],
-                                 squared[j], half_threshold_squared);
+                cln_corner_stage(first + j, entry_offsets, entries, terms, CLN_CONNECTED_ARGUMENT kinds,
+                                 vertex_normals, x[j], y[j], z[j], total[j], least[j], squared[j],
+                                 half_threshold_squared);
         }
     }
 #else
@@ -865,8 +865,8 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
         float mx = sum.x, my = sum.y, mz = sum.z, total = sum.w;
         float squared = mx * mx + my * my + mz * mz;
         cln_normalize(&mx, &my, &mz);
-        cln_corner_stage(i, table[table_start + l], entry_offsets, entries, terms, CLN_CONNECTED_ARGUMENT kinds,
-                         vertex_normals, mx, my, mz, total, least, squared, half_threshold_squared);
+        cln_corner_stage(i, entry_offsets, entries, terms, CLN_CONNECTED_ARGUMENT kinds, vertex_normals, mx, my, mz,
+                         total, least, squared, half_threshold_squared);
     }
 #endif
 }
