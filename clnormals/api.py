@@ -73,8 +73,8 @@ def face_normals(
         below it 0 (the normals are computed in a scaled frame and hold)
     """
     vertices, topology, exponent = mesh_arguments(vertices, faces)
-    out = validate.output_or_new(out, (topology.n_faces, 3))
-    areas_out = validate.output_or_new(areas_out, (topology.n_faces,), "areas_out")
+    out = validate.output_or_new(out, (topology.n_faces, 3), reads=(vertices,))
+    areas_out = validate.output_or_new(areas_out, (topology.n_faces,), "areas_out", reads=(vertices, out))
     normals, areas = backends.get(backend, queue).face_normals(vertices, topology, out=out, areas_out=areas_out)
     if exponent:  # back to the caller's units: exact, unless the area is outside float32's range
         with np.errstate(over="ignore", under="ignore"):
@@ -117,7 +117,10 @@ def vertex_normals(
         last bits only); the same call on the same device always gives the
         same bits.
     out : (V, 3) float32 C-contiguous array, optional: written and returned
-        instead of a new array
+        instead of a new array (sharing no memory with ``vertices``).  On a
+        ValueError for non-finite positions its contents are unspecified:
+        float32 positions on a Topology's cluster layout are checked by the
+        kernel that reads them, and the error comes after it ran.
 
     Returns
     -------
@@ -125,15 +128,25 @@ def vertex_normals(
     (0, 0, 0) for a vertex with no face of non-zero area.
     """
     raw_vertices, raw_faces = validate.split_mesh(vertices, faces_or_topology)
+    weighting = validate.weighting(weighting)
+    method = validate.method(method)
+    chosen = backends.get(backend, queue)
+    unchecked = getattr(chosen, "vertex_normals_unchecked", None)
+    positions = validate.plain_float32_rows(raw_vertices)
+    if unchecked is not None and positions is not None and isinstance(raw_faces, Topology):
+        # float32 positions as given: their range is checked where the kernel reads them
+        topology = validate.matches(raw_faces, positions.shape[0])
+        out = validate.output_or_new(out, positions.shape, reads=(positions,))
+        normals = unchecked(positions, topology, weighting, method=method, out=out)
+        if normals is not None:
+            return normals
     vertices, _ = validate.positions(raw_vertices)
     if isinstance(raw_faces, Topology):
         faces = validate.matches(raw_faces, vertices.shape[0])
     else:  # kept as given: the backend checks the index range in its own pass
         faces = validate.face_array(raw_faces)
-    weighting = validate.weighting(weighting)
-    method = validate.method(method)
-    out = validate.output_or_new(out, (vertices.shape[0], 3))
-    return backends.get(backend, queue).vertex_normals(vertices, faces, weighting, method=method, out=out)
+    out = validate.output_or_new(out, (vertices.shape[0], 3), reads=(vertices, faces))
+    return chosen.vertex_normals(vertices, faces, weighting, method=method, out=out)
 
 
 def corner_normals(
@@ -188,7 +201,7 @@ def corner_normals(
     crease_angle = validate.crease_angle(crease_angle)
     weighting = validate.weighting(weighting)
     rule = validate.rule(rule)
-    out = validate.output_or_new(out, (topology.n_faces, 3, 3))
+    out = validate.output_or_new(out, (topology.n_faces, 3, 3), reads=(vertices,))
     return backends.get(backend, queue).corner_normals(vertices, topology, crease_angle, weighting, rule, out=out)
 
 
@@ -234,7 +247,7 @@ def soup_normals(
     rule = validate.rule(rule)
     if crease_angle is not None:
         crease_angle = validate.crease_angle(crease_angle)
-    out = validate.output_or_new(out, shape)
+    out = validate.output_or_new(out, shape)  # the kernels read welded copies of the corners
     points, index = weld(corners, tolerance)
     faces = index.reshape(-1, 3)
     if crease_angle is None:
@@ -334,5 +347,5 @@ def heightfield_normals(
 
 def _grid(frame: np.ndarray, grid: Grid, weighting: str, backend: str, queue, out) -> np.ndarray:
     weighting = validate.weighting(weighting)
-    out = validate.output_or_new(out, (*grid.shape, 3))
+    out = validate.output_or_new(out, (*grid.shape, 3), reads=(frame,))
     return backends.get(backend, queue).grid_normals(frame, grid, weighting, out=out)

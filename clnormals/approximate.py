@@ -35,7 +35,7 @@ def sphere_normals(
     vertices = validate.vertices(validate.vertices_of(vertices))
     center = validate.center(center, vertices)
     signs = validate.signs(signs, len(vertices))
-    out = validate.output_or_new(out, vertices.shape)
+    out = validate.output_or_new(out, vertices.shape, reads=(vertices,))
     return backends.get(backend, queue).sphere_normals(vertices, center, signs, out=out)
 
 
@@ -105,7 +105,7 @@ def concavity_signs(
     """
     vertices, topology, _ = mesh_arguments(vertices, faces)
     center = validate.center(center, vertices)
-    out = validate.output_or_new(out, (len(vertices),), dtype=np.int8)
+    out = validate.output_or_new(out, (len(vertices),), dtype=np.int8, reads=(vertices,))
     return backends.get(backend, queue).concavity_signs(vertices, topology, center, out=out)
 
 
@@ -156,7 +156,7 @@ def implicit_normals(
         diagonal = float(np.linalg.norm(np.ptp(vertices, axis=0))) if len(vertices) else 0.0
         step = 1e-3 * diagonal if diagonal > 0 else 1e-3
     step = validate.positive_step(step)
-    out = validate.output_or_new(out, vertices.shape)
+    out = validate.output_or_new(out, vertices.shape, reads=(vertices,))
     return backends.get(backend, queue).implicit_normals(vertices, surface, step, out=out)
 
 
@@ -242,6 +242,6 @@ def transform_normals(
         matrices = np.broadcast_to(matrices, (array.shape[0], 3, 3))
     shape = (len(matrices), *array.shape[-2:])
     one = not (batched or array.ndim == 3)  # the caller's shape is (V, 3): no instance axis
-    out = validate.output_or_new(out, shape[1:] if one else shape)
+    out = validate.output_or_new(out, shape[1:] if one else shape, reads=(flat,))
     backends.get(backend, queue).transform_normals(flat, matrices, out=out[None] if one else out)
     return out

@@ -190,7 +190,7 @@ class NormalsPipeline:
         out : "host" (default: a new numpy array per frame), "device" (a new
             ``pyopencl.array.Array``), or a float32 C-contiguous numpy array
             of the result's shape to write into (it must not be read before
-            ``result()`` returns)
+            ``result()`` returns; with ``copy=False`` not the frame's own memory)
         copy : True (default): a numpy frame is copied before this returns,
             so the caller may change it at once.  False: the kernels read the
             caller's array itself (on a device that shares host memory, PoCL)
@@ -202,7 +202,7 @@ class NormalsPipeline:
         A frame of the wrong shape, dtype or kind, non-finite positions and
         a bad ``out`` raise before anything is enqueued.
         """
-        target = self._output(out)
+        target = self._output(out, reads=() if copy else (vertices,))
         with self._lock:
             if self._closed:
                 raise RuntimeError("this NormalsPipeline is closed")
@@ -271,9 +271,9 @@ class NormalsPipeline:
         method = "" if self.method == "clusters" else f", method={self.method!r}"
         return f"NormalsPipeline({self.topology!r}, {kind}, {self.weighting}{method}{backend}{state})"
 
-    def _output(self, out):
+    def _output(self, out, reads=()):
         if isinstance(out, np.ndarray):
-            return validate.output(out, self.shape)
+            return validate.output(out, self.shape, reads=reads)
         if not isinstance(out, str) or out not in validate.OUTPUTS:
             raise ValueError(f"out must be one of {validate.OUTPUTS} or a numpy array; found {out!r}")
         if out == "device" and self.backend == "numpy":

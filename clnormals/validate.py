@@ -281,6 +281,14 @@ def _float64_and_center(array: np.ndarray, columns: int) -> tuple[np.ndarray, np
     return data, reference_point(data.reshape(-1, columns))
 
 
+def enters_unchanged(magnitude: float) -> bool:
+    """Whether float32 positions whose largest |coordinate| is ``magnitude``
+    (NaN or inf for a value that is not) enter the kernels as they are:
+    exactly where safe_frame leaves float32 data unchanged (exponent 0)."""
+    low, high = SAFE_MAGNITUDE
+    return magnitude == 0.0 or low <= magnitude <= high
+
+
 def _in_safe_range(squares: float, n: int, extra: float) -> bool:
     """Whether ``n`` values whose squares sum to ``squares`` (and ``extra``)
     certainly lie within SAFE_MAGNITUDE: one pass decides the common case,
@@ -349,6 +357,19 @@ def positions(value, name: str = "vertices", out=None) -> tuple[np.ndarray, int]
     """
     array = _vertex_array(value, name)
     return safe_float32(array, name, row_locator(array), columns=3, out=out)
+
+
+def plain_float32_rows(value) -> np.ndarray | None:
+    """``value``'s memory as a plain numpy array, if ``value`` is a numpy
+    array (a subclass such as trimesh's TrackedArray too, but not a masked
+    array) of (V, 3) float32, C-contiguous, with 1 <= V <= MAX_VERTICES:
+    what ``positions`` would take unconverted, its range still unchecked;
+    else None."""
+    if not isinstance(value, np.ndarray) or isinstance(value, np.ma.MaskedArray):
+        return None
+    if value.dtype != np.float32 or value.ndim != 2 or value.shape[1] != 3 or not value.flags.c_contiguous:
+        return None
+    return np.asarray(value) if 0 < value.shape[0] <= MAX_VERTICES else None
 
 
 def row_locator(array: np.ndarray):
@@ -498,8 +519,11 @@ def mesh_faces(value) -> tuple:
     return value.faces, len(value.vertices)
 
 
-def output(value, shape: tuple[int, ...], name: str = "out", dtype=np.float32) -> np.ndarray | None:
-    """None, or a writable C-contiguous array of ``dtype`` (float32) and exactly ``shape``."""
+def output(value, shape: tuple[int, ...], name: str = "out", dtype=np.float32, *, reads=()) -> np.ndarray | None:
+    """None, or a writable C-contiguous array of ``dtype`` (float32) and
+    exactly ``shape`` that shares no memory with any array of ``reads`` (the
+    call's inputs and its other outputs: kernels read and write them while
+    writing ``value``, so that an overlap would give silently wrong results)."""
     if value is None:
         return None
     if not isinstance(value, np.ndarray):
@@ -510,13 +534,17 @@ def output(value, shape: tuple[int, ...], name: str = "out", dtype=np.float32) -
         raise ValueError(f"{name} must have shape {shape}; found {value.shape}")
     if not value.flags.c_contiguous or not value.flags.writeable:
         raise ValueError(f"{name} must be C-contiguous and writeable")
+    for read in reads:
+        # the bounds first (O(1)); the exact test only where they overlap
+        if isinstance(read, np.ndarray) and np.may_share_memory(value, read) and np.shares_memory(value, read):
+            raise ValueError(f"{name} shares memory with another array of this call: pass a separate array")
     return value
 
 
-def output_or_new(value, shape: tuple[int, ...], name: str = "out", dtype=np.float32) -> np.ndarray:
+def output_or_new(value, shape: tuple[int, ...], name: str = "out", dtype=np.float32, *, reads=()) -> np.ndarray:
     """``output(value, ...)``, or a new uninitialised array of that shape and
     dtype when value is None (every element is then written by a backend)."""
-    checked = output(value, shape, name, dtype)
+    checked = output(value, shape, name, dtype, reads=reads)
     return np.empty(shape, dtype) if checked is None else checked
 
 

@@ -507,6 +507,33 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
 }
 #endif
 
+/* |x| as its float bits: ordered as |x| for finite x, +inf above every
+ * finite value and a NaN above +inf, so that one unsigned max over a set
+ * of coordinates tells its largest magnitude and whether all are finite. */
+CLN_INLINE uint cln_magnitude_bits(float x)
+{
+    return as_uint(x) & 0x7FFFFFFFu;
+}
+
+CLN_INLINE uint cln_max_uint(uint a, uint b)
+{
+    return a > b ? a : b;
+}
+
+#if CLN_LANES == 8
+/* The largest cln_magnitude_bits of the first n points of (px, py, pz): one
+ * work-item's loop (LLVM vectorizes it), ~1% of the vertex kernel. */
+CLN_INLINE uint cln_largest_magnitude(__local const float *px, __local const float *py, __local const float *pz,
+                                      int n)
+{
+    uint largest = 0u;
+    for (int i = 0; i < n; ++i)
+        largest = cln_max_uint(largest, cln_max_uint(cln_magnitude_bits(px[i]),
+                                                     cln_max_uint(cln_magnitude_bits(py[i]), cln_magnitude_bits(pz[i]))));
+    return largest;
+}
+#endif
+
 /* vertex_normals_clusters -- one work-group per cluster, one work-item per
  * owned vertex, or per 8 of them and per 8 triangles with CLN_LANES 8
  * (local size: CLN_LANES 1, >= the largest cluster's owned count, the
@@ -525,20 +552,32 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
  *          entry_offsets     (V + 1,) int, by sequence index
  *          entries           (ushort) t << 2 | k per corner of each owned vertex
  * outputs  normals           (V * 3) float, caller order: every owned vertex
+ *          magnitudes        (n_clusters,) uint: the largest |coordinate| of
+ *                            the cluster's owned vertices, as
+ *                            cln_magnitude_bits (the host's range check of
+ *                            float32 positions, clusters.largest_magnitude)
  */
 __kernel void vertex_normals_clusters(__global const float *positions, __global const int2 *ranges,
                                       __global const int *table_offsets, __global const int *table,
                                       __global const int *triangle_offsets, __global const uint *triangles,
                                       __global const int *entry_offsets, __global const ushort *entries,
                                       // outputs
-                                      __global float *normals)
+                                      __global float *normals, __global uint *magnitudes)
 {
     CLN_CLUSTER_LOCALS;
+    int l = get_local_id(0);
+#if CLN_LANES == 1
+    __local uint largest;
+    if (l == 0)
+        largest = 0u; /* ordered before every atomic_max below by cln_cluster_terms' barriers */
+#endif
     int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles,
                                         px, py, pz, terms, weights);
     int2 range = ranges[get_group_id(0)];
-    int l = get_local_id(0), n_owned = range.y - range.x;
+    int n_owned = range.y - range.x;
 #if CLN_LANES == 8
+    if (l == 0)
+        magnitudes[get_group_id(0)] = cln_largest_magnitude(px, py, pz, n_owned);
     /* owned vertices [v8, v8 + 8): eight independent sums in flight, one
      * float8 normalization, then the stores by caller id */
     int v8 = 8 * l;
@@ -559,7 +598,12 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
         float least; /* unused here */
         float4 sum = cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, terms, weights, &least);
         cln_store_unit(sum.x, sum.y, sum.z, table[table_start + l], normals);
+        atomic_max(&largest, cln_max_uint(cln_magnitude_bits(px[l]),
+                                          cln_max_uint(cln_magnitude_bits(py[l]), cln_magnitude_bits(pz[l]))));
     }
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (l == 0)
+        magnitudes[get_group_id(0)] = largest;
 #endif
     CLN_END_STORES();
 }

@@ -121,7 +121,53 @@ def test_out_is_written_and_returned(name, backend, queue):
     assert got_areas is areas and np.array_equal(areas, OPERATIONS["face_normals"](backend)[1])
 
 
+def _overlapping(first_shape, second_shape, shift):
+    """Two float32 C-contiguous zero arrays over one buffer, the second
+    starting ``shift`` floats before the first ends (0: just after it)."""
+    first_size, second_size = int(np.prod(first_shape)), int(np.prod(second_shape))
+    buffer = np.zeros(first_size + second_size, np.float32)
+    first = buffer[:first_size].reshape(first_shape)
+    return first, buffer[first_size - shift : first_size - shift + second_size].reshape(second_shape)
+
+
+def _vertex_normals_into_own_positions(backend):
+    positions = VERTICES.copy()
+    return clnormals.vertex_normals(positions, FACES, backend=backend, out=positions)
+
+
+def _corner_normals_into_overlap(backend):
+    positions, out = _overlapping(VERTICES.shape, (len(FACES), 3, 3), shift=3)
+    positions[...] = VERTICES
+    return clnormals.corner_normals(positions, FACES, backend=backend, out=out)
+
+
+def _areas_into_the_normals(backend):
+    normals, areas = _overlapping((len(FACES), 3), (len(FACES),), shift=1)
+    return clnormals.face_normals(VERTICES, FACES, backend=backend, out=normals, areas_out=areas)
+
+
+def _grid_normals_into_own_points(backend):
+    points = GRID_POINTS.copy()
+    return clnormals.grid_normals(points, backend=backend, out=points)
+
+
+def _in_place(call, array):
+    """``call(copy, out=copy)`` on a copy of ``array``."""
+    copy = array.copy()
+    return call(copy, out=copy)
+
+
 BAD_CALLS = {
+    "out is vertices": _vertex_normals_into_own_positions,
+    "sphere out is vertices": lambda b: _in_place(
+        lambda v, out: clnormals.sphere_normals(v, backend=b, out=out), VERTICES
+    ),
+    "transform out is normals": lambda b: _in_place(
+        lambda n, out: clnormals.transform_normals(n, MATRIX, backend=b, out=out), SPHERE_NORMALS
+    ),
+    "out overlaps vertices": _corner_normals_into_overlap,
+    "areas_out overlaps out": _areas_into_the_normals,
+    "grid out is its points": _grid_normals_into_own_points,
     "weighting": lambda b: clnormals.vertex_normals(VERTICES, FACES, weighting="mean", backend=b),
     "weighting type": lambda b: clnormals.corner_normals(VERTICES, FACES, weighting=2, backend=b),
     "rule": lambda b: clnormals.corner_normals(VERTICES, FACES, rule="wedge", backend=b),
@@ -151,6 +197,20 @@ def test_both_backends_refuse_bad_input_alike(name, queue):
             BAD_CALLS[name](backend)
         caught.append((type(error.value), str(error.value)))
     assert caught[0] == caught[1]
+
+
+@pytest.mark.parametrize("backend", clnormals.BACKENDS)
+def test_out_beside_the_input_in_one_buffer_is_not_an_overlap(backend, queue):
+    """The overlap test is exact: an out that starts where the positions end,
+    in the same buffer, is taken (and gets the same normals as a new array)."""
+    positions, out = _overlapping(VERTICES.shape, VERTICES.shape, shift=0)
+    positions[...] = VERTICES
+    result = clnormals.vertex_normals(positions, FACES, backend=backend, out=out)
+    assert result is out
+    assert np.array_equal(out, clnormals.vertex_normals(VERTICES, FACES, backend=backend))
+    # a soup is welded into new arrays before any kernel runs: its out may be the input itself
+    soup = _in_place(lambda t, out: clnormals.soup_normals(t, backend=backend, out=out), SOUP.astype(np.float32))
+    assert np.array_equal(soup, clnormals.soup_normals(SOUP, backend=backend))
 
 
 def test_the_same_mistake_raises_the_same_type_everywhere():

@@ -186,6 +186,13 @@ def test_out_array_is_written(queue):
             pipe.submit(base, out=np.zeros((3, 3), np.float32))
         with pytest.raises(ValueError, match="out must be one of"):
             pipe.submit(base, out="gpu")
+        # a frame read in place (copy=False) is not its own out; a copied frame may be
+        frame = base.copy()
+        with pytest.raises(ValueError, match="out shares memory with another array"):
+            pipe.submit(frame, out=frame, copy=False)
+        assert np.array_equal(frame, base)
+        assert pipe.submit(frame, out=frame).result() is frame
+        assert np.array_equal(frame, pipe.compute(base))
 
 
 @pytest.mark.parametrize(

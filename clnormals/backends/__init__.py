@@ -20,6 +20,12 @@ return the same shapes and dtypes; every preparation a backend needs
     transform_normals(normals, matrices, *, out=None)
     implicit_normals(vertices, surface, step, *, out=None)
 
+A backend may also offer ``vertex_normals_unchecked(vertices, topology,
+weighting, *, method, out)``: the same normals from (V, 3) float32
+C-contiguous positions whose range the public layer has not checked (the
+backend checks it where it reads them), or None, ``out`` perhaps written,
+where it cannot; the public layer then validates the positions as usual.
+
 Only the opencl subpackage imports pyopencl; it is imported on first use.
 """
 

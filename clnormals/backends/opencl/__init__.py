@@ -45,6 +45,16 @@ class OpenCL:
             topology = Topology(topology, vertices.shape[0])
         return vertex_normals.vertex_normals(vertices, topology, weighting, method=method, queue=self.queue, out=out)
 
+    def vertex_normals_unchecked(
+        self, vertices, topology, weighting="area", *, method="auto", out
+    ) -> np.ndarray | None:
+        """vertex_normals of (V, 3) float32 C-contiguous positions not yet
+        range-checked, checked by the cluster kernel as it reads them; None
+        where it cannot run or the check fails (vertex_normals.vertex_normals_unchecked)."""
+        return vertex_normals.vertex_normals_unchecked(
+            vertices, topology, weighting, method=method, queue=self.queue, out=out
+        )
+
     def corner_normals(
         self, vertices, topology, crease_angle, weighting="area", rule="cone", *, out=None
     ) -> np.ndarray:

@@ -99,6 +99,8 @@ class ClusterLayout:
         TRIANGLE_PAD entries after the last, never used)
     entry_offsets : (V + 1,) int32 by sequence index; entries uint16
     listed* : the vertices no cluster takes, with their faces in caller ids
+    listed (host) : (n_listed,) int32, those vertices' caller ids; every
+        other vertex is owned by exactly one cluster
     """
 
     group: int
@@ -106,6 +108,7 @@ class ClusterLayout:
     n_listed: int
     buffers: dict[str, cl.Buffer]
     sizes: dict[str, int]  # element counts, for tests and docs/performance.md
+    listed: np.ndarray
 
 
 def _build_program(context: cl.Context) -> dict[str, cl.Kernel]:
@@ -290,6 +293,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
     }
     listed_vertices = sequence[np.concatenate(listed)]
     layout_buffers.update(_listed_buffers(queue, topology, listed_vertices))
+    listed_callers = topology.order[listed_vertices] if topology.is_reordered else listed_vertices
     return ClusterLayout(
         group=group,
         n_clusters=len(packed.ranges),
@@ -300,6 +304,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
             "triangles": int(packed.triangle_offsets[-1]),
             "entries": n_entries,
         },
+        listed=np.ascontiguousarray(listed_callers, np.int32),
     )
 
 
@@ -499,13 +504,16 @@ def enqueue_vertex_normals(
     layout: ClusterLayout,
     positions: cl.Buffer,
     normals: cl.Buffer,
+    magnitudes: cl.Buffer,
     *,
     weighting: str,
     wait_for=None,
 ) -> list[cl.Event]:
     """Enqueue the cluster kernels: ``positions`` (V * 3) float32 in, caller
-    order, to ``normals`` (V * 3) float32, caller order (every row written).
-    Returns the events to wait for."""
+    order, to ``normals`` (V * 3) float32, caller order (every row written),
+    and ``magnitudes`` ((n_clusters,) uint32, at least 4 bytes): each
+    cluster's largest |coordinate| of its owned vertices as float bits
+    (``largest_magnitude`` reads them).  Returns the events to wait for."""
     program = _program(queue.context, weighting)
     b = layout.buffers
     events = list(wait_for or [])
@@ -520,6 +528,7 @@ def enqueue_vertex_normals(
                 positions,
                 *_cluster_arguments(layout),
                 normals,
+                magnitudes,
                 local_size=local,
                 wait_for=events or None,
             )
@@ -541,6 +550,17 @@ def enqueue_vertex_normals(
             )
         )
     return done or events
+
+
+def largest_magnitude(layout: ClusterLayout, magnitudes: np.ndarray, positions: np.ndarray) -> float:
+    """The largest |coordinate| of ``positions`` ((V, 3) float32, caller
+    order; the array vertex_normals_clusters read), from that kernel's
+    ``magnitudes`` ((n_clusters,) uint32) and the listed vertices' own rows,
+    which no cluster owns: inf or NaN where a coordinate is not finite."""
+    bits = int(magnitudes.max()) if len(magnitudes) else 0
+    if layout.n_listed:
+        bits = max(bits, int((positions[layout.listed].view(np.uint32) & 0x7FFFFFFF).max()))
+    return float(np.uint32(bits).view(np.float32))  # the bits order: finite < inf < NaN
 
 
 _made_lock = threading.Lock()
