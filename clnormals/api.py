@@ -41,6 +41,18 @@ def mesh_arguments(vertices, faces_or_topology) -> tuple[np.ndarray, Topology, i
     return vertices, Topology(raw_faces, vertices.shape[0], reorder=None), exponent
 
 
+def _unchecked(backend, operation: str, raw_vertices, raw_faces):
+    """``(positions, topology, run)`` where ``backend`` offers
+    ``{operation}_unchecked`` (clnormals.backends) and the call can use it:
+    float32 C-contiguous (V, 3) positions, as given, with a Topology; else
+    None.  Their range is then checked where the kernels read them."""
+    run = getattr(backend, f"{operation}_unchecked", None)
+    positions = validate.plain_float32_rows(raw_vertices)
+    if run is None or positions is None or not isinstance(raw_faces, Topology):
+        return None
+    return positions, validate.matches(raw_faces, positions.shape[0]), run
+
+
 def face_normals(
     vertices,
     faces=None,
@@ -131,15 +143,12 @@ def vertex_normals(
     weighting = validate.weighting(weighting)
     method = validate.method(method)
     chosen = backends.get(backend, queue)
-    unchecked = getattr(chosen, "vertex_normals_unchecked", None)
-    positions = validate.plain_float32_rows(raw_vertices)
-    if unchecked is not None and positions is not None and isinstance(raw_faces, Topology):
-        # float32 positions as given: their range is checked where the kernel reads them
-        topology = validate.matches(raw_faces, positions.shape[0])
+    shortcut = _unchecked(chosen, "vertex_normals", raw_vertices, raw_faces)
+    if shortcut is not None:
+        positions, topology, run = shortcut
         out = validate.output_or_new(out, positions.shape, reads=(positions,))
-        normals = unchecked(positions, topology, weighting, method=method, out=out)
-        if normals is not None:
-            return normals
+        if run(positions, topology, weighting, method=method, out=out) is not None:
+            return out
     vertices, _ = validate.positions(raw_vertices)
     if isinstance(raw_faces, Topology):
         faces = validate.matches(raw_faces, vertices.shape[0])
@@ -190,19 +199,30 @@ def corner_normals(
     queue : pyopencl.CommandQueue, optional
     out : (F, 3, 3) float32 C-contiguous array, optional: written and
         returned instead of a new array (in a loop this saves allocating,
-        and the operating system zeroing, 36 bytes per face per call)
+        and the operating system zeroing, 36 bytes per face per call); it
+        shares no memory with ``vertices``, and on a ValueError for
+        non-finite positions its contents are unspecified (as for
+        vertex_normals)
 
     Returns
     -------
     (F, 3, 3) float32, C-contiguous: row [f, k] is the normal of corner k of
     face f; unit rows, or (0, 0, 0) where no face contributes.
     """
-    vertices, topology, _ = mesh_arguments(vertices, faces_or_topology)
+    raw_vertices, raw_faces = validate.split_mesh(vertices, faces_or_topology)
     crease_angle = validate.crease_angle(crease_angle)
     weighting = validate.weighting(weighting)
     rule = validate.rule(rule)
+    chosen = backends.get(backend, queue)
+    shortcut = _unchecked(chosen, "corner_normals", raw_vertices, raw_faces)
+    if shortcut is not None:
+        positions, topology, run = shortcut
+        out = validate.output_or_new(out, (topology.n_faces, 3, 3), reads=(positions,))
+        if run(positions, topology, crease_angle, weighting, rule, out=out) is not None:
+            return out
+    vertices, topology, _ = mesh_arguments(raw_vertices, raw_faces)
     out = validate.output_or_new(out, (topology.n_faces, 3, 3), reads=(vertices,))
-    return backends.get(backend, queue).corner_normals(vertices, topology, crease_angle, weighting, rule, out=out)
+    return chosen.corner_normals(vertices, topology, crease_angle, weighting, rule, out=out)
 
 
 def soup_normals(

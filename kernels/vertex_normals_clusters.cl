@@ -520,19 +520,44 @@ CLN_INLINE uint cln_max_uint(uint a, uint b)
     return a > b ? a : b;
 }
 
-#if CLN_LANES == 8
-/* The largest cln_magnitude_bits of the first n points of (px, py, pz): one
- * work-item's loop (LLVM vectorizes it), ~1% of the vertex kernel. */
-CLN_INLINE uint cln_largest_magnitude(__local const float *px, __local const float *py, __local const float *pz,
-                                      int n)
+CLN_INLINE uint cln_point_magnitude(__local const float *px, __local const float *py, __local const float *pz, int i)
 {
-    uint largest = 0u;
-    for (int i = 0; i < n; ++i)
-        largest = cln_max_uint(largest, cln_max_uint(cln_magnitude_bits(px[i]),
-                                                     cln_max_uint(cln_magnitude_bits(py[i]), cln_magnitude_bits(pz[i]))));
-    return largest;
+    return cln_max_uint(cln_magnitude_bits(px[i]), cln_max_uint(cln_magnitude_bits(py[i]), cln_magnitude_bits(pz[i])));
 }
+
+/* magnitudes[group] = the largest cln_point_magnitude of the cluster's
+ * n_owned owned vertices (the first table entries), once its positions
+ * are in local memory: in the CPU form one work-item's loop (LLVM
+ * vectorizes it; ~1% of the vertex kernel), in the GPU form an atomic_max
+ * per work-item into *largest, zeroed by work-item 0 before the group's
+ * first barrier.  Every work-item calls it (the GPU form holds a barrier). */
+CLN_INLINE void cln_store_magnitude(int n_owned, __local const float *px, __local const float *py,
+                                    __local const float *pz, __local uint *largest, __global uint *magnitudes)
+{
+    int l = get_local_id(0);
+#if CLN_LANES == 8
+    if (l == 0) {
+        uint most = 0u;
+        for (int i = 0; i < n_owned; ++i)
+            most = cln_max_uint(most, cln_point_magnitude(px, py, pz, i));
+        magnitudes[get_group_id(0)] = most;
+    }
+#else
+    if (l < n_owned)
+        atomic_max(largest, cln_point_magnitude(px, py, pz, l));
+    barrier(CLK_LOCAL_MEM_FENCE);
+    if (l == 0)
+        magnitudes[get_group_id(0)] = *largest;
 #endif
+}
+
+/* The local uint cln_store_magnitude's GPU form gathers into, zeroed: at
+ * the top of a cluster kernel (cln_cluster_terms' barriers order it before
+ * the atomics). */
+#define CLN_MAGNITUDE_LOCAL                                                                                            \
+    __local uint largest;                                                                                              \
+    if (CLN_LANES == 1 && get_local_id(0) == 0)                                                                        \
+    largest = 0u
 
 /* vertex_normals_clusters -- one work-group per cluster, one work-item per
  * owned vertex, or per 8 of them and per 8 triangles with CLN_LANES 8
@@ -565,19 +590,13 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
                                       __global float *normals, __global uint *magnitudes)
 {
     CLN_CLUSTER_LOCALS;
-    int l = get_local_id(0);
-#if CLN_LANES == 1
-    __local uint largest;
-    if (l == 0)
-        largest = 0u; /* ordered before every atomic_max below by cln_cluster_terms' barriers */
-#endif
+    CLN_MAGNITUDE_LOCAL;
     int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles,
                                         px, py, pz, terms, weights);
     int2 range = ranges[get_group_id(0)];
-    int n_owned = range.y - range.x;
+    int l = get_local_id(0), n_owned = range.y - range.x;
+    cln_store_magnitude(n_owned, px, py, pz, &largest, magnitudes);
 #if CLN_LANES == 8
-    if (l == 0)
-        magnitudes[get_group_id(0)] = cln_largest_magnitude(px, py, pz, n_owned);
     /* owned vertices [v8, v8 + 8): eight independent sums in flight, one
      * float8 normalization, then the stores by caller id */
     int v8 = 8 * l;
@@ -598,12 +617,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
         float least; /* unused here */
         float4 sum = cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, terms, weights, &least);
         cln_store_unit(sum.x, sum.y, sum.z, table[table_start + l], normals);
-        atomic_max(&largest, cln_max_uint(cln_magnitude_bits(px[l]),
-                                          cln_max_uint(cln_magnitude_bits(py[l]), cln_magnitude_bits(pz[l]))));
     }
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (l == 0)
-        magnitudes[get_group_id(0)] = largest;
 #endif
     CLN_END_STORES();
 }
@@ -862,13 +876,15 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
                                       CLN_CONNECTED_PARAMETER
                                       // outputs
                                       __global uchar *kinds, __global float *vertex_normals,
-                                      const float half_threshold_squared)
+                                      __global uint *magnitudes, const float half_threshold_squared)
 {
     CLN_CLUSTER_LOCALS;
+    CLN_MAGNITUDE_LOCAL;
     cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles, px, py, pz, terms,
                       weights); /* stage 1 stores by sequence index: the table start unused */
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
+    cln_store_magnitude(n_owned, px, py, pz, &largest, magnitudes);
 #if CLN_LANES == 8
     /* vertex_normals_clusters' m, eight at a time, then their test */
     int v8 = 8 * l;

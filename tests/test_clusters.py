@@ -12,8 +12,7 @@ import trimesh
 
 import clnormals
 from clnormals import validate
-from clnormals.backends.opencl import OpenCL, clusters
-from clnormals.backends.opencl import vertex_normals as opencl_vertex_normals
+from clnormals.backends.opencl import OpenCL, clusters, range_check
 from clnormals.backends.opencl.device_topology import constants_of
 
 from .helpers import (
@@ -682,7 +681,7 @@ def test_corner_normals_of_listed_vertices(rule, queue):
     assert_corners_match_reference(on_layout, vertices, faces, 30.0, "area", rule)
 
 
-# -- the range check on the device (vertex_normals_unchecked) --------------------------------
+# -- the range check on the device (backends/opencl/range_check.py) --------------------------
 
 
 def _host_checks(monkeypatch) -> list[int]:
@@ -697,7 +696,7 @@ def _check_on_the_device(monkeypatch, lanes: int) -> None:
     """The cluster kernels in the form ``lanes``, checking positions of any
     number of vertices (these meshes are below DEVICE_CHECK_VERTICES)."""
     monkeypatch.setattr(clusters, "lanes", lambda device: lanes)
-    monkeypatch.setattr(opencl_vertex_normals, "DEVICE_CHECK_VERTICES", 1)
+    monkeypatch.setattr(range_check, "DEVICE_CHECK_VERTICES", 1)
 
 
 def _fan_with_an_isolated_vertex() -> tuple[np.ndarray, np.ndarray]:
@@ -713,46 +712,76 @@ def _layout_built(queue, vertices, faces, reorder=None) -> clnormals.Topology:
     return topology
 
 
+# name -> (the public call, the backend's host-checked call) of each operation the check serves
+CHECKED_CALLS = {
+    "vertex": (
+        lambda v, t, w, q, out=None: clnormals.vertex_normals(v, t, weighting=w, queue=q, out=out),
+        lambda v, t, w, q: OpenCL(q).vertex_normals(v, t, w, method="clusters", out=np.empty_like(v)),
+    ),
+    **{
+        rule: (
+            lambda v, t, w, q, out=None, rule=rule: clnormals.corner_normals(
+                v, t, crease_angle=30.0, weighting=w, rule=rule, queue=q, out=out
+            ),
+            lambda v, t, w, q, rule=rule: OpenCL(q).corner_normals(
+                v, t, 30.0, w, rule, out=np.empty((t.n_faces, 3, 3), np.float32)
+            ),
+        )
+        for rule in clnormals.RULES
+    },
+}
+
+
 @pytest.mark.parametrize("lanes", [8, 1])
 @pytest.mark.parametrize("reorder", [None, "rcm"])
 @pytest.mark.parametrize("weighting", WEIGHTINGS)
-def test_positions_checked_on_the_device_keep_the_bits_of_the_host_check(weighting, reorder, lanes, queue, monkeypatch):
+@pytest.mark.parametrize("operation", sorted(CHECKED_CALLS))
+def test_positions_checked_on_the_device_keep_the_bits_of_the_host_check(
+    operation, weighting, reorder, lanes, queue, monkeypatch
+):
     """Once the layout is built, float32 positions go to the cluster kernel
     unchecked and it reports each cluster's largest |coordinate|.  In range
     the host does not look at them and the bits are the host-checked
     call's; outside SAFE_MAGNITUDE (and all zero) the host's check runs
     after the kernel's, scales them, and the bits are again its own.  Below
-    DEVICE_CHECK_VERTICES the host checks them before the kernel, as before."""
+    DEVICE_CHECK_VERTICES, and for corner normals on a reordered Topology
+    (whose stage 1 is not on the layout), the host checks them first."""
+    public, host_checked = CHECKED_CALLS[operation]
     _check_on_the_device(monkeypatch, lanes)
     base, faces = procedural_mesh(3000, seed=31)  # with isolated vertices
     frames = {scale: (base.astype(np.float64) * scale).astype(np.float32) for scale in (1.0, 2.0**40, 2.0**-20, 0.0)}
     topology = _layout_built(queue, base, faces, reorder)
-    backend, got = OpenCL(queue), {}
+    on_the_device = operation == "vertex" or reorder is None
+    got = {}
     for scale, frame in frames.items():
-        checked, _ = validate.positions(frame)
-        expected = backend.vertex_normals(checked, topology, weighting, method="clusters", out=np.empty_like(frame))
+        expected = host_checked(validate.positions(frame)[0], topology, weighting, queue)
         calls = _host_checks(monkeypatch)
-        got[scale] = clnormals.vertex_normals(frame, topology, weighting=weighting, queue=queue)
+        got[scale] = public(frame, topology, weighting, queue)
         assert np.array_equal(got[scale], expected), scale
         in_range = 2.0**-6 <= float(np.abs(frame).max()) <= 2.0**29
-        assert (calls == []) == (in_range or scale == 0.0), scale
+        assert (calls == []) == (on_the_device and (in_range or scale == 0.0)), scale
         monkeypatch.undo()
         _check_on_the_device(monkeypatch, lanes)
-    assert_matches_reference(got[1.0], frames[1.0], faces, weighting)
-    monkeypatch.setattr(opencl_vertex_normals, "DEVICE_CHECK_VERTICES", len(base) + 1)
+    if operation == "vertex":
+        assert_matches_reference(got[1.0], frames[1.0], faces, weighting)
+    else:
+        assert_corners_match_reference(got[1.0], frames[1.0], faces, 30.0, weighting, operation)
+    monkeypatch.setattr(range_check, "DEVICE_CHECK_VERTICES", len(base) + 1)
     calls = _host_checks(monkeypatch)
-    assert np.array_equal(clnormals.vertex_normals(frames[1.0], topology, weighting=weighting, queue=queue), got[1.0])
+    assert np.array_equal(public(frames[1.0], topology, weighting, queue), got[1.0])
     assert len(calls) == 1
 
 
 @pytest.mark.parametrize("lanes", [8, 1])
 @pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
 @pytest.mark.parametrize("where", ["face vertex", "vertex of no face", "listed vertex"])
-def test_a_non_finite_position_is_caught_after_the_kernel(where, value, lanes, queue, monkeypatch):
+@pytest.mark.parametrize("operation", sorted(CHECKED_CALLS))
+def test_a_non_finite_position_is_caught_after_the_kernel(operation, where, value, lanes, queue, monkeypatch):
     """A value the cluster kernel reads (an owned vertex, with faces or
     none) or the host reads (a listed vertex, owned by no cluster) that is
     not finite fails the device's check: the host's check then raises its
     usual error, naming the row (``out`` is written by then)."""
+    public, host_checked = CHECKED_CALLS[operation]
     _check_on_the_device(monkeypatch, lanes)
     vertices, faces = _fan_with_an_isolated_vertex()
     topology = _layout_built(queue, vertices, faces)
@@ -763,9 +792,9 @@ def test_a_non_finite_position_is_caught_after_the_kernel(where, value, lanes, q
     frame[row, 1] = value
     calls = _host_checks(monkeypatch)
     with pytest.raises(ValueError, match=f"vertices must be finite; row {row} is "):
-        clnormals.vertex_normals(frame, topology, queue=queue, out=np.zeros_like(frame))
+        public(frame, topology, "area", queue)
     assert len(calls) == 1  # after the device's check, not instead of it
     calls.clear()  # and the next good frame is checked on the device again
-    expected = OpenCL(queue).vertex_normals(vertices, topology, method="clusters", out=np.empty_like(vertices))
-    assert np.array_equal(clnormals.vertex_normals(vertices, topology, queue=queue), expected)
+    expected = host_checked(vertices, topology, "area", queue)
+    assert np.array_equal(public(vertices, topology, "area", queue), expected)
     assert calls == []

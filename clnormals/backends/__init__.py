@@ -21,10 +21,12 @@ return the same shapes and dtypes; every preparation a backend needs
     implicit_normals(vertices, surface, step, *, out=None)
 
 A backend may also offer ``vertex_normals_unchecked(vertices, topology,
-weighting, *, method, out)``: the same normals from (V, 3) float32
-C-contiguous positions whose range the public layer has not checked (the
-backend checks it where it reads them), or None, ``out`` perhaps written,
-where it cannot; the public layer then validates the positions as usual.
+weighting, *, method, out)`` and ``corner_normals_unchecked(vertices,
+topology, crease_angle, weighting, rule, *, out)``: the same normals from
+(V, 3) float32 C-contiguous positions whose range the public layer has not
+checked (the backend checks it where it reads them), or None, ``out``
+perhaps written, where it cannot; the public layer then validates the
+positions as usual.
 
 Only the opencl subpackage imports pyopencl; it is imported on first use.
 """

@@ -62,6 +62,14 @@ class OpenCL:
             vertices, topology, crease_angle, weighting, rule, queue=self.queue, out=out
         )
 
+    def corner_normals_unchecked(
+        self, vertices, topology, crease_angle, weighting="area", rule="cone", *, out
+    ) -> np.ndarray | None:
+        """corner_normals as vertex_normals_unchecked (corner_normals.corner_normals_unchecked)."""
+        return corner_normals.corner_normals_unchecked(
+            vertices, topology, crease_angle, weighting, rule, queue=self.queue, out=out
+        )
+
     def grid_normals(self, frame, grid, weighting="area", *, out=None) -> np.ndarray:
         return grid_normals.grid_normals(frame, grid, weighting, queue=self.queue, out=out)
 

@@ -630,6 +630,7 @@ def enqueue_corner_stage(
     rule: str,
     half_threshold_squared: np.float32,
     layout: ClusterLayout | None,
+    magnitudes: cl.Buffer | None = None,
     wait_for=None,
 ) -> cl.Event:
     """Stage 1 of corner normals (corner_normals.py) on these kernels' terms,
@@ -641,6 +642,8 @@ def enqueue_corner_stage(
     kinds : (V,) uint8, vertex_normals : (V * 3) float32 (outputs): by
         vertex from the CSR, by sequence index from ``layout`` (whose
         corner_maps must have been made)
+    magnitudes : with ``layout``, (n_clusters,) uint32 (output), as
+        enqueue_vertex_normals writes it
     Returns the last event."""
     program = _program(queue.context, weighting, True, CLN_FAN=int(rule == "fan"))
     links = (constants["slot_links"],) if rule == "fan" else ()
@@ -676,6 +679,7 @@ def enqueue_corner_stage(
             *((_sequence_connected(queue, program, layout, links[0], topology.n_vertices),) if links else ()),
             kinds,
             vertex_normals,
+            magnitudes,
             half_threshold_squared,
             local_size=local,
             wait_for=wait_for,

@@ -18,7 +18,7 @@ import pyopencl as cl
 
 from ...topology import SLOTS, Topology
 from ...validate import WEIGHTINGS
-from . import buffers, clusters
+from . import buffers, clusters, range_check
 from .device_topology import Workspace, compute_once, constants_of
 from .programs import kernels
 
@@ -134,6 +134,7 @@ def enqueue_corner_normals(
             rule=rule,
             half_threshold_squared=half_threshold_squared(crease_angle),
             layout=layout,
+            magnitudes=workspace.cluster_magnitudes(queue) if layout is not None else None,
             wait_for=wait,
         )
     # m to every row, then the rows of the other vertices overwritten
@@ -232,3 +233,34 @@ def corner_normals(
         return enqueue_corner_normals(queue, workspace, positions, normals, **options)
 
     return compute_once(queue, topology, vertices, result, enqueue)
+
+
+def corner_normals_unchecked(
+    vertices: np.ndarray,
+    topology: Topology,
+    crease_angle: float,
+    weighting: str,
+    rule: str,
+    *,
+    queue: cl.CommandQueue,
+    out: np.ndarray,
+) -> np.ndarray | None:
+    """corner_normals of float32 positions whose range the caller has not
+    checked, as vertex_normals.vertex_normals_unchecked: stage 1 on the
+    cluster layout checks it as it reads them.  Runs only for a Topology
+    without internal reordering (whose stage 1 runs on the layout) and with
+    faces, where range_check.checkable_layout gives a layout; returns None
+    otherwise, and None with ``out`` written where the check fails.
+
+    vertices : (V, 3) float32 C-contiguous, V == topology.n_vertices
+    out : (F, 3, 3) float32 C-contiguous, validated (sharing no memory with vertices)
+    """
+    layout = range_check.checkable_layout(topology, queue.context)
+    if layout is None or topology.is_reordered or topology.n_faces == 0:
+        return None
+
+    def enqueue(workspace, positions, normals, wait_for):
+        options = {"crease_angle": crease_angle, "weighting": weighting, "rule": rule, "wait_for": wait_for}
+        return enqueue_corner_normals(queue, workspace, positions, normals, **options)
+
+    return out if range_check.compute_checked(queue, topology, layout, vertices, out, enqueue) else None

@@ -189,6 +189,16 @@ class Workspace:
             self._scratch[name] = buffer
         return buffer
 
+    def cluster_magnitudes(self, queue: cl.CommandQueue | None = None) -> cl.Buffer:
+        """The buffer for the cluster kernels' per-cluster largest magnitudes
+        ((n_clusters,) uint32; the layout must be built), poisoned on
+        ``queue`` when given (for a kernel about to write it)."""
+        nbytes = 4 * max(1, self.constants.clusters().n_clusters)
+        magnitudes = self.scratch("cluster_magnitudes", nbytes)
+        if queue is not None:
+            buffers.poison(queue, magnitudes, nbytes)
+        return magnitudes
+
     def to_internal(self, queue: cl.CommandQueue, positions: cl.Buffer, wait_for=None):
         """Positions in the internal order: ``(buffer, packed, wait_for)``.
 

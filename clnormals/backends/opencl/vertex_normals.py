@@ -6,10 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
-from ... import validate
 from ...topology import SLOTS, Topology
 from ...validate import WEIGHTINGS
-from . import buffers, clusters
+from . import buffers, clusters, range_check
 from .device_topology import Workspace, compute_once, constants_of
 from .face_normals import corner_weight_arguments, enqueue_face_normals
 from .programs import kernels
@@ -55,7 +54,13 @@ def enqueue_vertex_normals(
             raise RuntimeError("the cluster layout is built first (TopologyConstants.build_clusters)")
         buffers.poison(queue, normals, 12 * n_vertices)
         return clusters.enqueue_vertex_normals(
-            queue, layout, positions, normals, cluster_magnitudes(workspace), weighting=weighting, wait_for=wait_for
+            queue,
+            layout,
+            positions,
+            normals,
+            workspace.cluster_magnitudes(queue),
+            weighting=weighting,
+            wait_for=wait_for,
         )
     internal, packed, wait = workspace.to_internal(queue, positions, wait_for)
     buffers.poison(queue, normals, 12 * n_vertices)
@@ -134,20 +139,6 @@ def enqueue_vertex_normals(
     return workspace.from_internal(queue, internal_normals, normals, [event])
 
 
-DEVICE_CHECK_VERTICES = 32768
-"""The fewest vertices whose range vertex_normals_unchecked checks on the
-device: below it the host's pass costs less than reading the clusters'
-magnitudes back (one more command).  Measured on PoCL here, back to back:
-642 vertices 0.158-0.166 ms a call checked on the device against
-0.140-0.163 on the host; the bunny (35k) 0.60-0.63 against 0.62-0.73."""
-
-
-def cluster_magnitudes(workspace: Workspace) -> cl.Buffer:
-    """The workspace's buffer for vertex_normals_clusters' per-cluster
-    largest magnitudes ((n_clusters,) uint32; the layout must be built)."""
-    return workspace.scratch("cluster_magnitudes", 4 * max(1, workspace.constants.clusters().n_clusters))
-
-
 def vertex_normals_unchecked(
     vertices: np.ndarray,
     topology: Topology,
@@ -162,34 +153,27 @@ def vertex_normals_unchecked(
     largest |coordinate|), instead of the host's pass over the positions
     before the kernels (docs/performance.md, "The range check on the device").
 
-    Runs only where ``method`` is "clusters" or "auto", ``topology``'s layout
-    is built already (a layout is never built from unchecked positions) and
-    V >= DEVICE_CHECK_VERTICES; returns None otherwise.  Also returns None,
-    with ``out`` written, where a position is not finite or the largest is
-    outside validate.SAFE_MAGNITUDE: the caller then validates them as usual
-    (and raises, or scales them and calls vertex_normals).  Where it returns
-    the normals, they have the bits vertex_normals gives the same positions.
+    Runs only where ``method`` is "clusters" or "auto" and
+    range_check.checkable_layout gives a layout; returns None otherwise.
+    Also returns None, with ``out`` written, where a position is not finite
+    or the largest is outside validate.SAFE_MAGNITUDE: the caller then
+    validates them as usual (and raises, or scales them and calls
+    vertex_normals).  Where it returns the normals, they have the bits
+    vertex_normals gives the same positions.
 
     vertices : (V, 3) float32 C-contiguous, V == topology.n_vertices
     out : (V, 3) float32 C-contiguous, validated (sharing no memory with vertices)
     """
-    layout = constants_of(topology, queue.context).clusters()
-    if method not in ("auto", "clusters") or layout is None or topology.n_vertices < DEVICE_CHECK_VERTICES:
+    layout = range_check.checkable_layout(topology, queue.context)
+    if method not in ("auto", "clusters") or layout is None:
         return None
-    magnitudes = np.empty(layout.n_clusters, np.uint32)
 
     def enqueue(workspace, positions, normals, wait_for):
-        done = enqueue_vertex_normals(
+        return enqueue_vertex_normals(
             queue, workspace, positions, normals, weighting=weighting, method="clusters", wait_for=wait_for
         )
-        if not layout.n_clusters:
-            return done
-        read = cl.enqueue_copy(queue, magnitudes, cluster_magnitudes(workspace), wait_for=done, is_blocking=False)
-        return [*done, read]
 
-    compute_once(queue, topology, vertices, out, enqueue)
-    largest = clusters.largest_magnitude(layout, magnitudes, vertices)
-    return out if validate.enters_unchanged(largest) else None
+    return out if range_check.compute_checked(queue, topology, layout, vertices, out, enqueue) else None
 
 
 def vertex_normals(
