@@ -527,7 +527,8 @@ CLN_INLINE uint cln_point_magnitude(__local const float *px, __local const float
 
 /* magnitudes[group] = the largest cln_point_magnitude of the cluster's
  * n_owned owned vertices (the first table entries), once its positions
- * are in local memory: in the CPU form one work-item's loop (LLVM
+ * are in local memory, unless magnitudes is NULL (a caller that checked the
+ * range on the host): in the CPU form one work-item's loop (LLVM
  * vectorizes it; ~1% of the vertex kernel), in the GPU form an atomic_max
  * per work-item into *largest, zeroed by work-item 0 before the group's
  * first barrier.  Every work-item calls it (the GPU form holds a barrier). */
@@ -535,18 +536,19 @@ CLN_INLINE void cln_store_magnitude(int n_owned, __local const float *px, __loca
                                     __local const float *pz, __local uint *largest, __global uint *magnitudes)
 {
     int l = get_local_id(0);
+    bool wanted = magnitudes != 0;
 #if CLN_LANES == 8
-    if (l == 0) {
+    if (wanted && l == 0) {
         uint most = 0u;
         for (int i = 0; i < n_owned; ++i)
             most = cln_max_uint(most, cln_point_magnitude(px, py, pz, i));
         magnitudes[get_group_id(0)] = most;
     }
 #else
-    if (l < n_owned)
+    if (wanted && l < n_owned)
         atomic_max(largest, cln_point_magnitude(px, py, pz, l));
-    barrier(CLK_LOCAL_MEM_FENCE);
-    if (l == 0)
+    barrier(CLK_LOCAL_MEM_FENCE); /* reached always: behind an early return (uniform) PoCL 3.0 gave wrong bits */
+    if (wanted && l == 0)
         magnitudes[get_group_id(0)] = *largest;
 #endif
 }
@@ -577,10 +579,10 @@ CLN_INLINE void cln_store_magnitude(int n_owned, __local const float *px, __loca
  *          entry_offsets     (V + 1,) int, by sequence index
  *          entries           (ushort) t << 2 | k per corner of each owned vertex
  * outputs  normals           (V * 3) float, caller order: every owned vertex
- *          magnitudes        (n_clusters,) uint: the largest |coordinate| of
- *                            the cluster's owned vertices, as
- *                            cln_magnitude_bits (the host's range check of
- *                            float32 positions, clusters.largest_magnitude)
+ *          magnitudes        (n_clusters,) uint, or NULL (not written): the
+ *                            largest |coordinate| of the cluster's owned
+ *                            vertices, as cln_magnitude_bits (the range
+ *                            check of float32 positions, range_check.py)
  */
 __kernel void vertex_normals_clusters(__global const float *positions, __global const int2 *ranges,
                                       __global const int *table_offsets, __global const int *table,
@@ -867,7 +869,7 @@ CLN_INLINE void cln_corner_stage(int i, __global const int *entry_offsets, __glo
  *          index (sequence_connected), fan rule only
  * outputs  kinds (V,) uchar and vertex_normals (V * 3) float, by sequence
  *          index (corner_maps: rows_in_sequence maps the corners to them);
- *          every owned vertex
+ *          every owned vertex; magnitudes as vertex_normals_clusters'
  */
 __kernel void corner_normals_clusters(__global const float *positions, __global const int2 *ranges,
                                       __global const int *table_offsets, __global const int *table,

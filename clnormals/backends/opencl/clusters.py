@@ -504,16 +504,17 @@ def enqueue_vertex_normals(
     layout: ClusterLayout,
     positions: cl.Buffer,
     normals: cl.Buffer,
-    magnitudes: cl.Buffer,
+    magnitudes: cl.Buffer | None,
     *,
     weighting: str,
     wait_for=None,
 ) -> list[cl.Event]:
     """Enqueue the cluster kernels: ``positions`` (V * 3) float32 in, caller
     order, to ``normals`` (V * 3) float32, caller order (every row written),
-    and ``magnitudes`` ((n_clusters,) uint32, at least 4 bytes): each
-    cluster's largest |coordinate| of its owned vertices as float bits
-    (``largest_magnitude`` reads them).  Returns the events to wait for."""
+    and ``magnitudes`` ((n_clusters,) uint32, at least 4 bytes; None: not
+    written) each cluster's largest |coordinate| of its owned vertices as
+    float bits (``largest_magnitude`` reads them).  Returns the events to
+    wait for."""
     program = _program(queue.context, weighting)
     b = layout.buffers
     events = list(wait_for or [])
@@ -643,7 +644,7 @@ def enqueue_corner_stage(
         vertex from the CSR, by sequence index from ``layout`` (whose
         corner_maps must have been made)
     magnitudes : with ``layout``, (n_clusters,) uint32 (output), as
-        enqueue_vertex_normals writes it
+        enqueue_vertex_normals writes it; None: not written
     Returns the last event."""
     program = _program(queue.context, weighting, True, CLN_FAN=int(rule == "fan"))
     links = (constants["slot_links"],) if rule == "fan" else ()

@@ -75,6 +75,7 @@ def enqueue_corner_normals(
     crease_angle: float,
     weighting: str,
     rule: str,
+    check_range: bool = False,
     wait_for=None,
 ) -> list[cl.Event]:
     """Enqueue the kernels that turn ``positions`` into corner ``normals``.
@@ -82,6 +83,8 @@ def enqueue_corner_normals(
     positions : (V * 3) float32 packed, caller vertex order (device buffer)
     normals : (F * 3 * 3) float32 (device buffer, output): row f * 3 + k for
         corner k of caller face f
+    check_range : where stage 1 runs on the cluster layout, also write the
+        workspace's cluster_magnitudes (range_check.compute_checked reads them)
     Returns the events to wait for.  The caller holds ``workspace.lock``
     until they complete.
     """
@@ -134,7 +137,7 @@ def enqueue_corner_normals(
             rule=rule,
             half_threshold_squared=half_threshold_squared(crease_angle),
             layout=layout,
-            magnitudes=workspace.cluster_magnitudes(queue) if layout is not None else None,
+            magnitudes=workspace.cluster_magnitudes(queue) if check_range and layout is not None else None,
             wait_for=wait,
         )
     # m to every row, then the rows of the other vertices overwritten
@@ -261,6 +264,6 @@ def corner_normals_unchecked(
 
     def enqueue(workspace, positions, normals, wait_for):
         options = {"crease_angle": crease_angle, "weighting": weighting, "rule": rule, "wait_for": wait_for}
-        return enqueue_corner_normals(queue, workspace, positions, normals, **options)
+        return enqueue_corner_normals(queue, workspace, positions, normals, check_range=True, **options)
 
     return out if range_check.compute_checked(queue, topology, layout, vertices, out, enqueue) else None

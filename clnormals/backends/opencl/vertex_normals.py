@@ -32,6 +32,7 @@ def enqueue_vertex_normals(
     *,
     weighting: str,
     method: str,
+    check_range: bool = False,
     wait_for=None,
 ) -> list[cl.Event]:
     """Enqueue the kernels that turn ``positions`` into ``normals``.
@@ -42,6 +43,8 @@ def enqueue_vertex_normals(
         TopologyConstants.build_clusters), "rows" (the same sums, the same
         bits, from the CSR alone), "fused" (one kernel over per-vertex face
         pairs) or "gather" (the face kernel, then a CSR gather)
+    check_range : with "clusters", also write the workspace's
+        cluster_magnitudes (range_check.compute_checked reads them)
     Returns the events to wait for.  The caller holds ``workspace.lock``
     until they complete.
     """
@@ -58,7 +61,7 @@ def enqueue_vertex_normals(
             layout,
             positions,
             normals,
-            workspace.cluster_magnitudes(queue),
+            workspace.cluster_magnitudes(queue) if check_range else None,
             weighting=weighting,
             wait_for=wait_for,
         )
@@ -170,7 +173,14 @@ def vertex_normals_unchecked(
 
     def enqueue(workspace, positions, normals, wait_for):
         return enqueue_vertex_normals(
-            queue, workspace, positions, normals, weighting=weighting, method="clusters", wait_for=wait_for
+            queue,
+            workspace,
+            positions,
+            normals,
+            weighting=weighting,
+            method="clusters",
+            check_range=True,
+            wait_for=wait_for,
         )
 
     return out if range_check.compute_checked(queue, topology, layout, vertices, out, enqueue) else None
