@@ -231,11 +231,17 @@ def corner_normals(
     if not topology.is_reordered and constants.prefers_clusters():
         constants.build_clusters(queue, vertices, weighting)  # from the second call: stage 1 on the layout
 
-    def enqueue(workspace, positions, normals, wait_for):
-        options = {"crease_angle": crease_angle, "weighting": weighting, "rule": rule, "wait_for": wait_for}
-        return enqueue_corner_normals(queue, workspace, positions, normals, **options)
+    return compute_once(queue, topology, vertices, result, _enqueue(queue, crease_angle, weighting, rule))
 
-    return compute_once(queue, topology, vertices, result, enqueue)
+
+def _enqueue(queue: cl.CommandQueue, crease_angle: float, weighting: str, rule: str, *, check_range=False):
+    """compute_once's ``enqueue(workspace, positions, normals, wait_for)`` for these options."""
+
+    def enqueue(workspace, positions, normals, wait_for):
+        options = {"crease_angle": crease_angle, "weighting": weighting, "rule": rule, "check_range": check_range}
+        return enqueue_corner_normals(queue, workspace, positions, normals, wait_for=wait_for, **options)
+
+    return enqueue
 
 
 def corner_normals_unchecked(
@@ -262,8 +268,5 @@ def corner_normals_unchecked(
     if layout is None or topology.is_reordered or topology.n_faces == 0:
         return None
 
-    def enqueue(workspace, positions, normals, wait_for):
-        options = {"crease_angle": crease_angle, "weighting": weighting, "rule": rule, "wait_for": wait_for}
-        return enqueue_corner_normals(queue, workspace, positions, normals, check_range=True, **options)
-
+    enqueue = _enqueue(queue, crease_angle, weighting, rule, check_range=True)
     return out if range_check.compute_checked(queue, topology, layout, vertices, out, enqueue) else None
