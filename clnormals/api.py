@@ -41,16 +41,22 @@ def mesh_arguments(vertices, faces_or_topology) -> tuple[np.ndarray, Topology, i
     return vertices, Topology(raw_faces, vertices.shape[0], reorder=None), exponent
 
 
-def _unchecked(backend, operation: str, raw_vertices, raw_faces):
-    """``(positions, topology, run)`` where ``backend`` offers
-    ``{operation}_unchecked`` (clnormals.backends) and the call can use it:
-    float32 C-contiguous (V, 3) positions, as given, with a Topology; else
-    None.  Their range is then checked where the kernels read them."""
+def _checked_where_read(backend, operation: str, raw_vertices, raw_faces, out, shape_of, *options, **keywords):
+    """``(normals, out)``: ``operation``'s normals from ``backend``'s
+    ``{operation}_unchecked`` (clnormals.backends), which checks the
+    positions' range where its kernels read them, for float32 C-contiguous
+    (V, 3) positions, as given, with a Topology; ``normals`` None where the
+    backend offers no such path, the call does not qualify, or the check
+    failed.  ``out`` is validated (shape ``shape_of(topology)``) or made here
+    once the call qualifies, and returned for the usual path to reuse."""
     run = getattr(backend, f"{operation}_unchecked", None)
     positions = validate.plain_float32_rows(raw_vertices)
     if run is None or positions is None or not isinstance(raw_faces, Topology):
-        return None
-    return positions, validate.matches(raw_faces, positions.shape[0]), run
+        return None, out
+    topology = validate.matches(raw_faces, positions.shape[0])
+    out = validate.output_or_new(out, shape_of(topology), reads=(positions,))
+    normals = run(positions, topology, *options, out=out, **keywords)
+    return (out if normals is not None else None), out
 
 
 def face_normals(
@@ -143,12 +149,11 @@ def vertex_normals(
     weighting = validate.weighting(weighting)
     method = validate.method(method)
     chosen = backends.get(backend, queue)
-    shortcut = _unchecked(chosen, "vertex_normals", raw_vertices, raw_faces)
-    if shortcut is not None:
-        positions, topology, run = shortcut
-        out = validate.output_or_new(out, positions.shape, reads=(positions,))
-        if run(positions, topology, weighting, method=method, out=out) is not None:
-            return out
+    normals, out = _checked_where_read(
+        chosen, "vertex_normals", raw_vertices, raw_faces, out, lambda t: (t.n_vertices, 3), weighting, method=method
+    )
+    if normals is not None:
+        return normals
     vertices, _ = validate.positions(raw_vertices)
     if isinstance(raw_faces, Topology):
         faces = validate.matches(raw_faces, vertices.shape[0])
@@ -214,12 +219,19 @@ def corner_normals(
     weighting = validate.weighting(weighting)
     rule = validate.rule(rule)
     chosen = backends.get(backend, queue)
-    shortcut = _unchecked(chosen, "corner_normals", raw_vertices, raw_faces)
-    if shortcut is not None:
-        positions, topology, run = shortcut
-        out = validate.output_or_new(out, (topology.n_faces, 3, 3), reads=(positions,))
-        if run(positions, topology, crease_angle, weighting, rule, out=out) is not None:
-            return out
+    normals, out = _checked_where_read(
+        chosen,
+        "corner_normals",
+        raw_vertices,
+        raw_faces,
+        out,
+        lambda t: (t.n_faces, 3, 3),
+        crease_angle,
+        weighting,
+        rule,
+    )
+    if normals is not None:
+        return normals
     vertices, topology, _ = mesh_arguments(raw_vertices, raw_faces)
     out = validate.output_or_new(out, (topology.n_faces, 3, 3), reads=(vertices,))
     return chosen.corner_normals(vertices, topology, crease_angle, weighting, rule, out=out)

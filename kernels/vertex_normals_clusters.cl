@@ -507,22 +507,18 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
 }
 #endif
 
-/* |x| as its float bits: ordered as |x| for finite x, +inf above every
- * finite value and a NaN above +inf, so that one unsigned max over a set
- * of coordinates tells its largest magnitude and whether all are finite. */
-CLN_INLINE uint cln_magnitude_bits(float x)
+/* |x| as its float bits, a non-negative int: ordered as |x| for finite x,
+ * +inf above every finite value and a NaN above +inf, so that one max over
+ * a set of coordinates tells its largest magnitude and whether all are
+ * finite. */
+CLN_INLINE int cln_magnitude_bits(float x)
 {
-    return as_uint(x) & 0x7FFFFFFFu;
+    return as_int(x) & 0x7FFFFFFF;
 }
 
-CLN_INLINE uint cln_max_uint(uint a, uint b)
+CLN_INLINE int cln_point_magnitude(__local const float *px, __local const float *py, __local const float *pz, int i)
 {
-    return a > b ? a : b;
-}
-
-CLN_INLINE uint cln_point_magnitude(__local const float *px, __local const float *py, __local const float *pz, int i)
-{
-    return cln_max_uint(cln_magnitude_bits(px[i]), cln_max_uint(cln_magnitude_bits(py[i]), cln_magnitude_bits(pz[i])));
+    return cln_max(cln_magnitude_bits(px[i]), cln_max(cln_magnitude_bits(py[i]), cln_magnitude_bits(pz[i])));
 }
 
 /* magnitudes[group] = the largest cln_point_magnitude of the cluster's
@@ -533,33 +529,33 @@ CLN_INLINE uint cln_point_magnitude(__local const float *px, __local const float
  * per work-item into *largest, zeroed by work-item 0 before the group's
  * first barrier.  Every work-item calls it (the GPU form holds a barrier). */
 CLN_INLINE void cln_store_magnitude(int n_owned, __local const float *px, __local const float *py,
-                                    __local const float *pz, __local uint *largest, __global uint *magnitudes)
+                                    __local const float *pz, __local int *largest, __global uint *magnitudes)
 {
     int l = get_local_id(0);
     bool wanted = magnitudes != 0;
 #if CLN_LANES == 8
     if (wanted && l == 0) {
-        uint most = 0u;
+        int most = 0;
         for (int i = 0; i < n_owned; ++i)
-            most = cln_max_uint(most, cln_point_magnitude(px, py, pz, i));
-        magnitudes[get_group_id(0)] = most;
+            most = cln_max(most, cln_point_magnitude(px, py, pz, i));
+        magnitudes[get_group_id(0)] = (uint)most;
     }
 #else
     if (wanted && l < n_owned)
         atomic_max(largest, cln_point_magnitude(px, py, pz, l));
     barrier(CLK_LOCAL_MEM_FENCE); /* reached always: behind an early return (uniform) PoCL 3.0 gave wrong bits */
     if (wanted && l == 0)
-        magnitudes[get_group_id(0)] = *largest;
+        magnitudes[get_group_id(0)] = (uint)*largest;
 #endif
 }
 
-/* The local uint cln_store_magnitude's GPU form gathers into, zeroed: at
+/* The local int cln_store_magnitude's GPU form gathers into, zeroed: at
  * the top of a cluster kernel (cln_cluster_terms' barriers order it before
  * the atomics). */
 #define CLN_MAGNITUDE_LOCAL                                                                                            \
-    __local uint largest;                                                                                              \
+    __local int largest;                                                                                               \
     if (CLN_LANES == 1 && get_local_id(0) == 0)                                                                        \
-    largest = 0u
+    largest = 0
 
 /* vertex_normals_clusters -- one work-group per cluster, one work-item per
  * owned vertex, or per 8 of them and per 8 triangles with CLN_LANES 8
