@@ -286,7 +286,9 @@ def test_pocl_worker_threads_are_pinned_unless_the_caller_says_not(queue, settin
         [sys.executable, "-c", _THREAD_CPUS], env=environment, capture_output=True, text=True, check=True
     )
     single = [cpus_of for cpus_of in result.stdout.split() if cpus_of.isdigit()]
-    if setting is None:  # PoCL's workers, each on a CPU of its own
-        assert len(single) >= 2 and len(set(single)) == len(single), result.stdout
+    if setting is None:  # PoCL's workers, each on one CPU, spread over them
+        # (each PoCL platform starts its own workers: with Debian's PoCL installed beside
+        # PyPI's, two of them per CPU)
+        assert len(single) >= 2 and len(set(single)) == min(cpus, len(single)), result.stdout
     else:
         assert single == [], result.stdout
