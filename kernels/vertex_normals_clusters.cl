@@ -19,7 +19,9 @@
  * layout of vertex_normals_rows' positions; CLN_LANES, the cluster kernels'
  * form: 1 (GPUs) one triangle and one vertex per work-item at a time, 8
  * (CPUs) eight of each in float8, the next clusters' positions prefetched
- * and the vertex normals written with streaming stores (CLN_STORE_ONCE).
+ * and the vertex normals written with streaming stores (CLN_STORE_ONCE);
+ * optionally CLN_SHUFFLES (CLN_LANES 8: 1, the default with clang, moves
+ * lanes by clang's shuffles, 0 one by one; the same bits).
  * A CPU device runs a work-group's work-items one after another, so its
  * SIMD lanes and its memory parallelism come from within a work-item: at
  * 2.22M vertices on PoCL 3.0 the float8 triangle terms took ~17% off the
@@ -229,6 +231,73 @@ CLN_INLINE void cln_unpack8(float8 v, float *a)
     a[0] = v.s0, a[1] = v.s1, a[2] = v.s2, a[3] = v.s3, a[4] = v.s4, a[5] = v.s5, a[6] = v.s6, a[7] = v.s7;
 }
 
+/* Eight float4 rows and four float8 columns, one into the other (pure
+ * data movement, so the same bits either way).  With CLN_SHUFFLES (by
+ * default where the compiler is clang) as clang's shuffles: two unpacks
+ * and a 128-bit permute per result pair, which LLVM does not find from the
+ * lane-by-lane form (that one inserted and extracted every lane: ~2% of
+ * the area kernel at 2.22M and ~5% of the angle kernel, measured on PoCL
+ * 3.0); else lane by lane. */
+#ifndef CLN_SHUFFLES
+#ifdef __clang__
+#define CLN_SHUFFLES 1
+#else
+#define CLN_SHUFFLES 0
+#endif
+#endif
+#if CLN_SHUFFLES
+#define CLN_SHUFFLE __builtin_shufflevector
+/* rows[k] = (x.sk, y.sk, z.sk, w.sk) for k < 8; rows 32-byte aligned */
+CLN_INLINE void cln_columns_to_rows8(float8 x, float8 y, float8 z, float8 w, __local float4 *rows)
+{
+    float8 xy_low = CLN_SHUFFLE(x, y, 0, 8, 1, 9, 4, 12, 5, 13), xy_high = CLN_SHUFFLE(x, y, 2, 10, 3, 11, 6, 14, 7, 15);
+    float8 zw_low = CLN_SHUFFLE(z, w, 0, 8, 1, 9, 4, 12, 5, 13), zw_high = CLN_SHUFFLE(z, w, 2, 10, 3, 11, 6, 14, 7, 15);
+    float8 rows04 = CLN_SHUFFLE(xy_low, zw_low, 0, 1, 8, 9, 4, 5, 12, 13); /* rows 0 and 4 */
+    float8 rows15 = CLN_SHUFFLE(xy_low, zw_low, 2, 3, 10, 11, 6, 7, 14, 15);
+    float8 rows26 = CLN_SHUFFLE(xy_high, zw_high, 0, 1, 8, 9, 4, 5, 12, 13);
+    float8 rows37 = CLN_SHUFFLE(xy_high, zw_high, 2, 3, 10, 11, 6, 7, 14, 15);
+    __local float8 *pairs = (__local float8 *)rows;
+    pairs[0] = CLN_SHUFFLE(rows04, rows15, 0, 1, 2, 3, 8, 9, 10, 11);
+    pairs[1] = CLN_SHUFFLE(rows26, rows37, 0, 1, 2, 3, 8, 9, 10, 11);
+    pairs[2] = CLN_SHUFFLE(rows04, rows15, 4, 5, 6, 7, 12, 13, 14, 15);
+    pairs[3] = CLN_SHUFFLE(rows26, rows37, 4, 5, 6, 7, 12, 13, 14, 15);
+}
+
+/* (x, y, z, w).sk = rows sk, for k < 8 */
+CLN_INLINE void cln_rows_to_columns8(float4 s0, float4 s1, float4 s2, float4 s3, float4 s4, float4 s5, float4 s6,
+                                     float4 s7, float8 *x, float8 *y, float8 *z, float8 *w)
+{
+    float8 rows04 = CLN_SHUFFLE(s0, s4, 0, 1, 2, 3, 4, 5, 6, 7), rows15 = CLN_SHUFFLE(s1, s5, 0, 1, 2, 3, 4, 5, 6, 7);
+    float8 rows26 = CLN_SHUFFLE(s2, s6, 0, 1, 2, 3, 4, 5, 6, 7), rows37 = CLN_SHUFFLE(s3, s7, 0, 1, 2, 3, 4, 5, 6, 7);
+    float8 xy01 = CLN_SHUFFLE(rows04, rows15, 0, 8, 1, 9, 4, 12, 5, 13);
+    float8 zw01 = CLN_SHUFFLE(rows04, rows15, 2, 10, 3, 11, 6, 14, 7, 15);
+    float8 xy23 = CLN_SHUFFLE(rows26, rows37, 0, 8, 1, 9, 4, 12, 5, 13);
+    float8 zw23 = CLN_SHUFFLE(rows26, rows37, 2, 10, 3, 11, 6, 14, 7, 15);
+    *x = CLN_SHUFFLE(xy01, xy23, 0, 1, 8, 9, 4, 5, 12, 13);
+    *y = CLN_SHUFFLE(xy01, xy23, 2, 3, 10, 11, 6, 7, 14, 15);
+    *z = CLN_SHUFFLE(zw01, zw23, 0, 1, 8, 9, 4, 5, 12, 13);
+    *w = CLN_SHUFFLE(zw01, zw23, 2, 3, 10, 11, 6, 7, 14, 15);
+}
+#undef CLN_SHUFFLE
+#else
+CLN_INLINE void cln_columns_to_rows8(float8 x, float8 y, float8 z, float8 w, __local float4 *rows)
+{
+    rows[0] = (float4)(x.s0, y.s0, z.s0, w.s0), rows[1] = (float4)(x.s1, y.s1, z.s1, w.s1);
+    rows[2] = (float4)(x.s2, y.s2, z.s2, w.s2), rows[3] = (float4)(x.s3, y.s3, z.s3, w.s3);
+    rows[4] = (float4)(x.s4, y.s4, z.s4, w.s4), rows[5] = (float4)(x.s5, y.s5, z.s5, w.s5);
+    rows[6] = (float4)(x.s6, y.s6, z.s6, w.s6), rows[7] = (float4)(x.s7, y.s7, z.s7, w.s7);
+}
+
+CLN_INLINE void cln_rows_to_columns8(float4 s0, float4 s1, float4 s2, float4 s3, float4 s4, float4 s5, float4 s6,
+                                     float4 s7, float8 *x, float8 *y, float8 *z, float8 *w)
+{
+    *x = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);
+    *y = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);
+    *z = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);
+    *w = (float8)(s0.w, s1.w, s2.w, s3.w, s4.w, s5.w, s6.w, s7.w);
+}
+#endif
+
 CLN_INLINE bool cln_any8(int8 a)
 {
     ulong4 bits = as_ulong4(a);
@@ -361,14 +430,7 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
 #endif
     /* as float4s, so that a sum reads a term with one load (~8% off the
      * vertex kernel against three float arrays) */
-    terms[t8] = (float4)(cx.s0, cy.s0, cz.s0, length.s0);
-    terms[t8 + 1] = (float4)(cx.s1, cy.s1, cz.s1, length.s1);
-    terms[t8 + 2] = (float4)(cx.s2, cy.s2, cz.s2, length.s2);
-    terms[t8 + 3] = (float4)(cx.s3, cy.s3, cz.s3, length.s3);
-    terms[t8 + 4] = (float4)(cx.s4, cy.s4, cz.s4, length.s4);
-    terms[t8 + 5] = (float4)(cx.s5, cy.s5, cz.s5, length.s5);
-    terms[t8 + 6] = (float4)(cx.s6, cy.s6, cz.s6, length.s6);
-    terms[t8 + 7] = (float4)(cx.s7, cy.s7, cz.s7, length.s7);
+    cln_columns_to_rows8(cx, cy, cz, length, terms + t8);
 }
 
 /* Prefetch the rows cluster `ahead` reads (its table's positions).  Its
@@ -390,7 +452,7 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
  * corner k's at weights[k * CLN_TRIANGLES + t]. */
 #define CLN_CLUSTER_LOCALS                                                               \
     __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];                          \
-    __local float4 terms[CLN_TRIANGLES];                                                \
+    __local float4 terms[CLN_TRIANGLES] __attribute__((aligned(32))); /* float8 pairs */ \
     __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1]
 
 /* The first two phases of a cluster's work-group: gather the table's
@@ -495,12 +557,11 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
     float4 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
     float4 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
 #undef CLN_LANE_SUM
-    float8 nx = (float8)(s0.x, s1.x, s2.x, s3.x, s4.x, s5.x, s6.x, s7.x);
-    float8 ny = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);
-    float8 nz = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);
+    float8 nx, ny, nz, lengths;
+    cln_rows_to_columns8(s0, s1, s2, s3, s4, s5, s6, s7, &nx, &ny, &nz, &lengths);
 #if CLN_TERM_LENGTHS
     cln_unpack8(nx * nx + ny * ny + nz * nz, squared);
-    cln_unpack8((float8)(s0.w, s1.w, s2.w, s3.w, s4.w, s5.w, s6.w, s7.w), total);
+    cln_unpack8(lengths, total);
 #endif
     cln_normalize8(&nx, &ny, &nz);
     cln_unpack8(nx, x), cln_unpack8(ny, y), cln_unpack8(nz, z);

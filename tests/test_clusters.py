@@ -367,7 +367,8 @@ def _mesh_with_slivers(seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize("weighting", WEIGHTINGS)
 def test_the_cpu_and_the_gpu_form_of_the_cluster_kernels_give_the_same_bits(weighting, queue, monkeypatch):
-    """CLN_LANES 8 (what a CPU device runs: float8 terms and sums) and 1 (one
+    """CLN_LANES 8 (what a CPU device runs: float8 terms and sums; its lanes
+    moved by clang's shuffles or, CLN_SHUFFLES=0, one by one) and 1 (one
     triangle and one vertex per work-item, what a GPU runs, built here on
     the CPU) give the bits of the CSR rows kernel, for vertex normals and
     both corner rules."""
@@ -386,10 +387,17 @@ def test_the_cpu_and_the_gpu_form_of_the_cluster_kernels_give_the_same_bits(weig
 
     cpu = results()
     assert np.array_equal(cpu[0], cpu[1])
+    with monkeypatch.context() as patch:  # the CPU form's lanes moved one by one, as without clang
+        shuffled_by_clang = clusters._program
+        patch.setattr(
+            clusters, "_program", lambda *args, **defines: shuffled_by_clang(*args, CLN_SHUFFLES=0, **defines)
+        )
+        portable = results()
     monkeypatch.setattr(clusters, "lanes", lambda device: 1)
     gpu = results()
-    for a, b in zip(cpu, gpu, strict=True):
+    for a, b, c in zip(cpu, portable, gpu, strict=True):
         assert np.array_equal(a, b)
+        assert np.array_equal(a, c)
     assert_matches_reference(cpu[1], vertices, faces, weighting)
 
 
