@@ -298,6 +298,22 @@ CLN_INLINE void cln_rows_to_columns8(float4 s0, float4 s1, float4 s2, float4 s3,
 }
 #endif
 
+/* Eight consecutive values from global memory, built from scalar loads,
+ * which LLVM joins into one vector load: PoCL 3.0 calls vload8 on global
+ * memory out of line too (and spills the float8s live around the call;
+ * ~1% of the vertex kernel). */
+CLN_INLINE uint8 cln_load8_uint(__global const uint *p)
+{
+    return (uint8)(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7]);
+}
+
+/* vstore8 to local memory, lane by lane (joined into one vector store):
+ * PoCL 3.0 calls vstore8 out of line there as well. */
+CLN_INLINE void cln_store8_local(float8 v, __local float *p)
+{
+    p[0] = v.s0, p[1] = v.s1, p[2] = v.s2, p[3] = v.s3, p[4] = v.s4, p[5] = v.s5, p[6] = v.s6, p[7] = v.s7;
+}
+
 CLN_INLINE bool cln_any8(int8 a)
 {
     ulong4 bits = as_ulong4(a);
@@ -380,7 +396,7 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
                                     __local float *weights)
 {
     int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7) + t8;
-    uint8 packed = lane < n_triangles ? vload8(0, triangles + t8) : (uint8)(0u); /* local id 0 past the end */
+    uint8 packed = lane < n_triangles ? cln_load8_uint(triangles + t8) : (uint8)(0u); /* local id 0 past the end */
     uint8 i0 = packed & 1023u, i1 = (packed >> 10) & 1023u, i2 = (packed >> 20) & 1023u;
 #define CLN_GATHER8(a, i) (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7])
     float8 x0 = CLN_GATHER8(px, i0), y0 = CLN_GATHER8(py, i0), z0 = CLN_GATHER8(pz, i0);
@@ -417,9 +433,9 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
     w2 = ab2 > 1e-30f ? (len_c / ab2) / ab2 : (float8)(0.0f);
 #endif
     int8 counts = inv_len_c > 0.0f; /* a zero-area face's corners weigh 0 */
-    vstore8(counts ? w0 : (float8)(0.0f), 0, weights + t8);
-    vstore8(counts ? w1 : (float8)(0.0f), 0, weights + CLN_TRIANGLES + t8);
-    vstore8(counts ? w2 : (float8)(0.0f), 0, weights + 2 * CLN_TRIANGLES + t8);
+    cln_store8_local(counts ? w0 : (float8)(0.0f), weights + t8);
+    cln_store8_local(counts ? w1 : (float8)(0.0f), weights + CLN_TRIANGLES + t8);
+    cln_store8_local(counts ? w2 : (float8)(0.0f), weights + 2 * CLN_TRIANGLES + t8);
 #endif
 #if !CLN_TERM_LENGTHS
     float8 length = (float8)(0.0f);
@@ -958,11 +974,13 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
          * (every vertex that way took ~3-7 ms more of ~40 at 2.22M) */
         int near[8] = {0, 0, 0, 0, 0, 0, 0, 0};
         if (count == 8) {
-            int8 degrees = vload8(0, entry_offsets + first + 1) - vload8(0, entry_offsets + first);
+            __global const uint *offsets = (__global const uint *)entry_offsets + first;
+            int8 degrees = as_int8(cln_load8_uint(offsets + 1) - cln_load8_uint(offsets));
             int8 keeps = cln_lengths_keep_smooth8(cln_pack8(squared), cln_pack8(total), cln_pack8(least),
                                                   half_threshold_squared) & (degrees <= CLN_SLOTS);
 #if CLN_FAN
-            keeps &= convert_int8(vload8(0, connected + first)) != 0;
+            __global const uchar *c = connected + first;
+            keeps &= convert_int8((uchar8)(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7])) != 0;
 #endif
             near[0] = keeps.s0, near[1] = keeps.s1, near[2] = keeps.s2, near[3] = keeps.s3, near[4] = keeps.s4,
             near[5] = keeps.s5, near[6] = keeps.s6, near[7] = keeps.s7;
