@@ -20,8 +20,10 @@
  * form: 1 (GPUs) one triangle and one vertex per work-item at a time, 8
  * (CPUs) eight of each in float8, the next clusters' positions prefetched
  * and the vertex normals written with streaming stores (CLN_STORE_ONCE);
- * optionally CLN_SHUFFLES (CLN_LANES 8: 1, the default with clang, moves
- * lanes by clang's shuffles, 0 one by one; the same bits).
+ * optionally CLN_PORTABLE, the CPU form's code: 0 (the default with clang)
+ * with clang's vector shuffles and, on x86, its streaming stores and one
+ * instruction of inline assembly (cln_any8); 1 (the default elsewhere)
+ * plain OpenCL C.  The same bits either way.
  * A CPU device runs a work-group's work-items one after another, so its
  * SIMD lanes and its memory parallelism come from within a work-item: at
  * 2.22M vertices on PoCL 3.0 the float8 triangle terms took ~17% off the
@@ -45,6 +47,18 @@
 #ifndef CLN_TRIANGLES
 #error "define CLN_TRIANGLES (the most triangles of a cluster)"
 #endif
+#ifndef CLN_PORTABLE
+#ifdef __clang__
+#define CLN_PORTABLE 0
+#else
+#define CLN_PORTABLE 1
+#endif
+#endif
+#if !CLN_PORTABLE && (defined(__x86_64__) || defined(__i386__))
+#define CLN_X86 1 /* clang on x86 */
+#else
+#define CLN_X86 0
+#endif
 
 /* vertex_normals_clusters' output rows, written once and read only after
  * the kernel: in the CPU form (clang, x86) streaming stores, so that a core
@@ -54,7 +68,7 @@
  * the group's stores are done, one sfence makes them visible before the
  * kernel completes.  (Corner normals' stage 1 and scatter measured no
  * faster with them once drained.) */
-#if CLN_LANES == 8 && defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+#if CLN_LANES == 8 && CLN_X86
 #define CLN_STORE_ONCE(value, pointer) __builtin_nontemporal_store((value), (pointer))
 #define CLN_END_STORES()                                                                                               \
     do {                                                                                                               \
@@ -232,20 +246,12 @@ CLN_INLINE void cln_unpack8(float8 v, float *a)
 }
 
 /* Eight float4 rows and four float8 columns, one into the other (pure
- * data movement, so the same bits either way).  With CLN_SHUFFLES (by
- * default where the compiler is clang) as clang's shuffles: two unpacks
- * and a 128-bit permute per result pair, which LLVM does not find from the
- * lane-by-lane form (that one inserted and extracted every lane: ~2% of
- * the area kernel at 2.22M and ~5% of the angle kernel, measured on PoCL
- * 3.0); else lane by lane. */
-#ifndef CLN_SHUFFLES
-#ifdef __clang__
-#define CLN_SHUFFLES 1
-#else
-#define CLN_SHUFFLES 0
-#endif
-#endif
-#if CLN_SHUFFLES
+ * data movement, so the same bits either way).  Unless CLN_PORTABLE, as
+ * clang's shuffles: two unpacks and a 128-bit permute per result pair,
+ * which LLVM does not find from the lane-by-lane form (that one inserted
+ * and extracted every lane: ~2% of the area kernel at 2.22M and ~5% of the
+ * angle kernel, measured on PoCL 3.0); else lane by lane. */
+#if !CLN_PORTABLE
 #define CLN_SHUFFLE __builtin_shufflevector
 /* rows[k] = (x.sk, y.sk, z.sk, w.sk) for k < 8; rows 32-byte aligned */
 CLN_INLINE void cln_columns_to_rows8(float8 x, float8 y, float8 z, float8 w, __local float4 *rows)
@@ -314,10 +320,21 @@ CLN_INLINE void cln_store8_local(float8 v, __local float *p)
     p[0] = v.s0, p[1] = v.s1, p[2] = v.s2, p[3] = v.s3, p[4] = v.s4, p[5] = v.s5, p[6] = v.s6, p[7] = v.s7;
 }
 
+/* Whether any lane of a (a comparison's result: -1 or 0) is set.  With
+ * clang on x86 with AVX, one vmovmskps (inline assembly: PoCL 3.0's clang
+ * does not offer OpenCL C the AVX builtins, and LLVM made seven
+ * instructions of the OR of the four 64-bit halves; ~2% of the area
+ * kernel at 2.22M); elsewhere that OR. */
 CLN_INLINE bool cln_any8(int8 a)
 {
+#if CLN_X86 && defined(__AVX__)
+    int lanes;
+    __asm__("vmovmskps %1, %0" : "=r"(lanes) : "x"(as_float8(a)));
+    return lanes != 0;
+#else
     ulong4 bits = as_ulong4(a);
     return (bits.s0 | bits.s1 | bits.s2 | bits.s3) != 0;
+#endif
 }
 
 /* cln_diff_of_products, 8 lanes */

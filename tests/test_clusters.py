@@ -367,11 +367,11 @@ def _mesh_with_slivers(seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 @pytest.mark.parametrize("weighting", WEIGHTINGS)
 def test_the_cpu_and_the_gpu_form_of_the_cluster_kernels_give_the_same_bits(weighting, queue, monkeypatch):
-    """CLN_LANES 8 (what a CPU device runs: float8 terms and sums; its lanes
-    moved by clang's shuffles or, CLN_SHUFFLES=0, one by one) and 1 (one
-    triangle and one vertex per work-item, what a GPU runs, built here on
-    the CPU) give the bits of the CSR rows kernel, for vertex normals and
-    both corner rules."""
+    """CLN_LANES 8 (what a CPU device runs: float8 terms and sums; with
+    clang's shuffles, streaming stores and inline assembly, or with
+    CLN_PORTABLE=1 in plain OpenCL C) and 1 (one triangle and one vertex per
+    work-item, what a GPU runs, built here on the CPU) give the bits of the
+    CSR rows kernel, for vertex normals and both corner rules."""
     vertices, faces = _mesh_with_slivers(seed=3)
     assert clusters.lanes(queue.device) == 8  # the tests' PoCL device is a CPU
 
@@ -387,11 +387,9 @@ def test_the_cpu_and_the_gpu_form_of_the_cluster_kernels_give_the_same_bits(weig
 
     cpu = results()
     assert np.array_equal(cpu[0], cpu[1])
-    with monkeypatch.context() as patch:  # the CPU form's lanes moved one by one, as without clang
-        shuffled_by_clang = clusters._program
-        patch.setattr(
-            clusters, "_program", lambda *args, **defines: shuffled_by_clang(*args, CLN_SHUFFLES=0, **defines)
-        )
+    with monkeypatch.context() as patch:  # the CPU form as another compiler builds it
+        with_clang = clusters._program
+        patch.setattr(clusters, "_program", lambda *args, **defines: with_clang(*args, CLN_PORTABLE=1, **defines))
         portable = results()
     monkeypatch.setattr(clusters, "lanes", lambda device: 1)
     gpu = results()
