@@ -3,7 +3,8 @@
  * "Clusters").
  *
  * A cluster owns a contiguous range [start, end) of `sequence`, the
- * vertices in a locality order.  Its triangles are the faces with a corner
+ * vertices in a locality order (clusters.caller_order_within_blocks: the
+ * Morton order, each first-round candidate in caller order).  Its triangles are the faces with a corner
  * at an owned vertex, each listed once, where the walk below first meets
  * it; its table is its owned vertices, in sequence order, then the other
  * vertices its triangles touch (the halo), in order of first use.  Vertex

@@ -105,6 +105,26 @@ def test_layout_invariants_on_a_real_mesh(queue):
     _check_layout(queue, np.asarray(mesh.vertices, np.float32), mesh.faces)
 
 
+@pytest.mark.parametrize("reorder", [None, "rcm"])
+def test_each_cluster_owns_its_vertices_in_increasing_caller_id(reorder, queue):
+    """The Morton order is cut into blocks of a group, each in caller order
+    (clusters.caller_order_within_blocks), so that a cluster reads and writes
+    its owned vertices in address order: its table's owned part increases,
+    for whole clusters and for the halves of cut ones alike."""
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    rng = np.random.default_rng(5)
+    permutation = rng.permutation(len(sphere.vertices))  # caller ids unrelated to the Morton order
+    vertices = np.empty_like(sphere.vertices, np.float32)
+    vertices[permutation] = sphere.vertices
+    faces = permutation[sphere.faces].astype(np.int32)
+    for group in (None, 16):
+        layout = _check_layout(queue, vertices, faces, reorder, group=group)
+        a = _layout_arrays(queue, layout, len(vertices))
+        for c, (start, end) in enumerate(a["ranges"]):
+            owned = a["table"][a["table_offsets"][c] : a["table_offsets"][c] + end - start]
+            assert np.all(np.diff(owned) > 0), c
+
+
 @pytest.mark.parametrize("repeats", [0, 300])
 def test_layout_from_stream_ranks_equals_the_layout_from_the_csr(repeats, queue):
     """Built without a CSR (each corner's rank in its face stream plus the
