@@ -4,11 +4,12 @@
  *
  * A cluster owns a contiguous range [start, end) of `sequence`, the
  * vertices in a locality order (clusters.caller_order_within_blocks: the
- * Morton order, each first-round candidate in caller order).  Its triangles are the faces with a corner
- * at an owned vertex, each listed once, where the walk below first meets
- * it; its table is its owned vertices, in sequence order, then the other
- * vertices its triangles touch (the halo), in order of first use.  Vertex
- * ids here are the Topology's internal ids.
+ * Morton order, each first-round candidate in caller order).  Its
+ * triangles are the faces with a corner at an owned vertex, each listed
+ * once, where the walk below first meets it; its table is its owned
+ * vertices, in sequence order, then the other vertices its triangles touch
+ * (the halo), in order of first use.  Vertex ids here are the Topology's
+ * internal ids.
  *
  * Three passes, so that the per-cluster walk reads memory in order:
  * walk_entries lays out, for each vertex in sequence order, its CSR row
