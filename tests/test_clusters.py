@@ -289,6 +289,56 @@ def test_pipeline_runs_on_the_layout_with_the_same_bits(queue):
         assert np.array_equal(result, expected)
 
 
+@pytest.mark.parametrize("crease_angle", [None, 30.0])
+def test_a_pipelines_layout_comes_from_its_first_frame_not_its_warm_up(crease_angle, queue):
+    """NormalsPipeline warms up on a frame of zeros, which gives no Morton
+    order: the layout is built from the first frame submitted (the same
+    arrays as a build from those positions), and frames of equal points
+    before it run without a layout, with the same bits."""
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    rng = np.random.default_rng(2)
+    permutation = rng.permutation(len(sphere.vertices))  # so that index order is not a locality order
+    vertices = np.empty_like(sphere.vertices, np.float32)
+    vertices[permutation] = sphere.vertices
+    faces = permutation[sphere.faces].astype(np.int32)
+    topology = clnormals.Topology(faces, len(vertices))
+    options = {} if crease_angle is None else {"crease_angle": crease_angle}
+    with clnormals.NormalsPipeline(topology, queue=queue, **options) as pipeline:
+        assert constants_of(topology, queue.context).clusters() is None
+        collapsed = np.full_like(vertices, 0.5)
+        assert not np.any(pipeline.compute(collapsed))  # every face of zero area
+        assert constants_of(topology, queue.context).clusters() is None
+        results = list(pipeline.map([vertices, vertices * np.float32(2)]))
+    layout = constants_of(topology, queue.context).clusters()
+    assert layout is not None
+    group = clusters.group_size(queue.context, "area")
+    direct = clusters.build(queue, clnormals.Topology(faces, len(vertices)), vertices, group)
+    built, expected = _layout_arrays(queue, layout, len(vertices)), _layout_arrays(queue, direct, len(vertices))
+    for name, array in expected.items():
+        assert np.array_equal(built[name], array), name
+    compute = clnormals.vertex_normals if crease_angle is None else clnormals.corner_normals
+    assert np.array_equal(results[0], compute(vertices, clnormals.Topology(faces, len(vertices)), **options))
+
+
+def test_positions_of_no_extent_build_no_layout(queue):
+    """method="clusters" on points that are all equal runs the rows kernel
+    (the same bits) and leaves the layout to the next call."""
+    vertices, faces = procedural_mesh(3000, seed=12)
+    topology = clnormals.Topology(faces, len(vertices))
+    collapsed = np.full_like(vertices, -2.0)
+
+    def rows(points):  # a Topology's first call runs the rows kernel
+        return clnormals.vertex_normals(points, clnormals.Topology(faces, len(points)), queue=queue)
+
+    first = clnormals.vertex_normals(collapsed, topology, method="clusters", queue=queue)
+    assert constants_of(topology, queue.context).clusters() is None
+    assert np.array_equal(first, rows(collapsed)) and not np.any(first)
+    normals = clnormals.vertex_normals(vertices, topology, method="clusters", queue=queue)
+    assert constants_of(topology, queue.context).clusters() is not None
+    assert np.array_equal(normals, rows(vertices))
+    assert_matches_reference(normals, vertices, faces, "area")
+
+
 def test_empty_and_isolated(queue):
     vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 5, 5]], np.float32)
     normals = clnormals.vertex_normals(vertices, clnormals.Topology([[0, 1, 2]], 4), method="clusters")

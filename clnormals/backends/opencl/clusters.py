@@ -124,6 +124,27 @@ BOX_SAMPLE = 65536
 gives a valid order, points outside it are clamped to its faces."""
 
 
+def _morton_box(positions: np.ndarray) -> tuple[np.ndarray, float]:
+    """The Morton grid's low corner ((3,) float64) and scale (cells per
+    unit, 0 for a box of no extent), from an evenly strided sample of
+    BOX_SAMPLE of ``positions`` ((V, 3), V >= 1)."""
+    n = positions.shape[0]
+    sample = np.ascontiguousarray(positions[:: max(1, n // BOX_SAMPLE)].T)  # rows reduce ~50x faster than columns
+    low, high = sample.min(axis=1).astype(np.float64), sample.max(axis=1).astype(np.float64)
+    extent = float((high - low).max())
+    scale = min(1023.0 / extent, 1e38) if extent > 0 else 0.0  # a float32 even for a tiny box (device frames)
+    return low, scale
+
+
+def gives_locality(positions: np.ndarray) -> bool:
+    """Whether ``positions`` ((V, 3) float32) give a Morton order: a box of
+    some extent.  All-equal points (a pipeline's warm-up frame of zeros, a
+    collapsed first frame) would put every vertex in one cell, and the
+    layout cut from their index order reads ~2x the table entries (2.95
+    against 1.43 a vertex at 2.22M) and runs ~1.5x as long."""
+    return positions.shape[0] > 0 and _morton_box(positions)[1] > 0
+
+
 def enqueue_morton_keys(queue: cl.CommandQueue, positions: np.ndarray):
     """Enqueue the Morton keys of ``positions``; returns a function that
     waits for them and returns them sorted (the device may run other
@@ -140,10 +161,7 @@ def enqueue_morton_keys(queue: cl.CommandQueue, positions: np.ndarray):
     n = positions.shape[0]
     if n == 0:
         return lambda: np.zeros(0, np.uint64)
-    sample = np.ascontiguousarray(positions[:: max(1, n // BOX_SAMPLE)].T)  # rows reduce ~50x faster than columns
-    low, high = sample.min(axis=1).astype(np.float64), sample.max(axis=1).astype(np.float64)
-    extent = float((high - low).max())
-    scale = min(1023.0 / extent, 1e38) if extent > 0 else 0.0  # a float32 even for a tiny box (device frames)
+    low, scale = _morton_box(positions)
     program = _build_program(queue.context)
     keys = _output(queue, np.empty(n, np.uint64))
     packed = np.ascontiguousarray(positions, np.float32)

@@ -219,8 +219,8 @@ def vertex_normals(
     constants = constants_of(topology, queue.context)
     if method == "auto":
         method = "clusters" if constants.prefers_clusters() else "rows"
-    if method == "clusters":
-        constants.build_clusters(queue, vertices, weighting)
+    if method == "clusters" and constants.build_clusters(queue, vertices, weighting) is None:
+        method = "rows"  # positions with no locality order build no layout: the same bits without one
 
     def enqueue(workspace, positions, normals, wait_for):
         return enqueue_vertex_normals(
