@@ -173,7 +173,8 @@ class NormalsPipeline:
             self.queue = self._frames.queue
         self._closed = False
         self._lock = threading.Lock()  # one frame enqueued at a time: the slots are used in turn
-        # build the programs and upload the topology now, not in the first frame
+        # build the programs and upload the topology now, not in the first frame (a frame of zeros
+        # builds no cluster layout: that comes from the first frame submitted)
         if topology.n_vertices and self.backend == "opencl":
             self.compute(np.zeros(self.frame_shape, np.float32))
 
