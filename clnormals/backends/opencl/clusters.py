@@ -48,8 +48,8 @@ class Limits:
 
     @property
     def hash(self) -> int:
-        """The build's private hash table of halo vertices (a power of two >= 2 table)."""
-        return 2 * self.table
+        """The build's private hash table of halo vertices: the least power of two >= 2 table."""
+        return 1 << (2 * self.table - 1).bit_length()
 
     @property
     def local_bytes(self) -> int:
@@ -59,12 +59,17 @@ class Limits:
         return 12 * self.table + 28 * self.triangles
 
 
-LARGE = Limits(group=256, table=512, triangles=1024)
-"""Measured on PoCL here (2.22M vertices, kernel alone, paired, the same
-bits): area 36.5 -> 34.2 ms and angle 56.8 -> 50.4 against SMALL, from 1.60
-to 1.43 table entries per vertex (halo gathers) and 1.29 to 1.21 triangles
-per face (cross products computed twice); a group of 384 or 512 gained no
-more.  Its weighted kernels take 34 KB of local memory."""
+LARGE = Limits(group=384, table=768, triangles=1024)
+"""Measured on PoCL here (2.22M vertices, kernel alone, one process, the
+same bits): 256 owned vertices (table 512) against SMALL, area 36.5 -> 34.2
+ms and angle 56.8 -> 50.4, from 1.60 to 1.43 table entries per vertex (halo
+gathers) and 1.29 to 1.21 triangles per face (cross products computed
+twice); then, once a cluster's vertices were in caller order
+(caller_order_within_blocks), 384 (table 768) against 256: area 23.0 ->
+22.0 and 23.6 -> 22.5, angle 35.3 -> 34.0, shuffled 45.1 -> 43.6, at 1.36
+table entries a vertex and 1.17 triangles a face (512 with 2048 triangles:
+no better, shuffled slower).  Its weighted kernels take 38 KB of local
+memory."""
 SMALL = Limits(group=128, table=256, triangles=512)
 """For a device with less local memory than LARGE needs with room to spare
 (OpenCL guarantees 32 KB); ~17 KB a group."""
