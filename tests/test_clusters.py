@@ -105,18 +105,22 @@ def test_layout_invariants_on_a_real_mesh(queue):
     _check_layout(queue, np.asarray(mesh.vertices, np.float32), mesh.faces)
 
 
+def _sphere_in_random_order(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """An icosphere whose vertex ids are shuffled: its index order is no locality order."""
+    sphere = trimesh.creation.icosphere(subdivisions=4)
+    permutation = np.random.default_rng(seed).permutation(len(sphere.vertices))
+    vertices = np.empty_like(sphere.vertices, np.float32)
+    vertices[permutation] = sphere.vertices
+    return vertices, permutation[sphere.faces].astype(np.int32)
+
+
 @pytest.mark.parametrize("reorder", [None, "rcm"])
 def test_each_cluster_owns_its_vertices_in_increasing_caller_id(reorder, queue):
     """The Morton order is cut into blocks of a group, each in caller order
     (clusters.caller_order_within_blocks), so that a cluster reads and writes
     its owned vertices in address order: its table's owned part increases,
     for whole clusters and for the halves of cut ones alike."""
-    sphere = trimesh.creation.icosphere(subdivisions=4)
-    rng = np.random.default_rng(5)
-    permutation = rng.permutation(len(sphere.vertices))  # caller ids unrelated to the Morton order
-    vertices = np.empty_like(sphere.vertices, np.float32)
-    vertices[permutation] = sphere.vertices
-    faces = permutation[sphere.faces].astype(np.int32)
+    vertices, faces = _sphere_in_random_order(seed=5)  # caller ids unrelated to the Morton order
     for group in (None, 16):
         layout = _check_layout(queue, vertices, faces, reorder, group=group)
         a = _layout_arrays(queue, layout, len(vertices))
@@ -295,12 +299,7 @@ def test_a_pipelines_layout_comes_from_its_first_frame_not_its_warm_up(crease_an
     order: the layout is built from the first frame submitted (the same
     arrays as a build from those positions), and frames of equal points
     before it run without a layout, with the same bits."""
-    sphere = trimesh.creation.icosphere(subdivisions=4)
-    rng = np.random.default_rng(2)
-    permutation = rng.permutation(len(sphere.vertices))  # so that index order is not a locality order
-    vertices = np.empty_like(sphere.vertices, np.float32)
-    vertices[permutation] = sphere.vertices
-    faces = permutation[sphere.faces].astype(np.int32)
+    vertices, faces = _sphere_in_random_order(seed=2)
     topology = clnormals.Topology(faces, len(vertices))
     options = {} if crease_angle is None else {"crease_angle": crease_angle}
     with clnormals.NormalsPipeline(topology, queue=queue, **options) as pipeline:

@@ -141,24 +141,16 @@ def _morton_box(positions: np.ndarray) -> tuple[np.ndarray, float]:
     return low, scale
 
 
-def gives_locality(positions: np.ndarray) -> bool:
-    """Whether ``positions`` ((V, 3) float32) give a Morton order: a box of
-    some extent.  All-equal points (a pipeline's warm-up frame of zeros, a
-    collapsed first frame) would put every vertex in one cell, and the
-    layout cut from their index order reads ~2x the table entries (2.95
-    against 1.43 a vertex at 2.22M) and runs ~1.5x as long."""
-    return positions.shape[0] > 0 and _morton_box(positions)[1] > 0
-
-
-def enqueue_morton_keys(queue: cl.CommandQueue, positions: np.ndarray):
+def enqueue_morton_keys(queue: cl.CommandQueue, positions: np.ndarray, box: tuple[np.ndarray, float] | None = None):
     """Enqueue the Morton keys of ``positions``; returns a function that
     waits for them and returns them sorted (the device may run other
     kernels meanwhile, while the host sorts).  The keys: (V,) uint64,
     ``code << 32 | i`` for each index i of ``positions`` ((V, 3) float32),
     code its Morton (Z-curve) code in a
     1024^3 grid over their bounding box (that of an evenly strided sample of
-    BOX_SAMPLE).  So the low 32 bits, in order, are the Morton order, ties
-    by index.
+    BOX_SAMPLE; ``box``: that box as _morton_box gives it, if the caller
+    has it).  So the low 32 bits, in order, are the Morton order, ties by
+    index.
 
     The codes come from one kernel pass (cluster_build.cl, morton_keys), then
     one sort of the keys (~4x faster here than an argsort).  The numpy
@@ -166,7 +158,7 @@ def enqueue_morton_keys(queue: cl.CommandQueue, positions: np.ndarray):
     n = positions.shape[0]
     if n == 0:
         return lambda: np.zeros(0, np.uint64)
-    low, scale = _morton_box(positions)
+    low, scale = box if box is not None else _morton_box(positions)
     program = _build_program(queue.context)
     keys = _output(queue, np.empty(n, np.uint64))
     packed = np.ascontiguousarray(positions, np.float32)
@@ -264,17 +256,25 @@ def caller_order_within_blocks(keys: np.ndarray, group: int, order: np.ndarray |
     return ids.astype(np.uint64)
 
 
-def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, group: int) -> ClusterLayout:
+def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, group: int) -> ClusterLayout | None:
     """The cluster layout of ``topology`` on ``queue``'s context, its
     clusters cut from the Morton order of ``positions`` ((V, 3) float32,
     caller order: only their locality matters) into ranges of ``group``,
-    each range's vertices in caller order (caller_order_within_blocks)."""
+    each range's vertices in caller order (caller_order_within_blocks).
+
+    None (nothing built) where the Morton box has no extent: points all
+    equal, such as a pipeline's warm-up frame of zeros, give every vertex
+    one cell, and a layout cut from their index order read ~2x the table
+    entries (2.95 against 1.43 a vertex at 2.22M) and ran ~1.5x as long."""
     context = queue.context
     n_vertices = topology.n_vertices
     program = _build_program(context)
     bounds = limits(context.devices[0])
     internal_positions = positions[topology.order] if topology.is_reordered else positions
-    sort_keys = enqueue_morton_keys(queue, internal_positions)
+    box = _morton_box(internal_positions) if n_vertices else None
+    if box is not None and box[1] == 0:
+        return None
+    sort_keys = enqueue_morton_keys(queue, internal_positions, box)
     corners = _corner_slots(queue, topology)  # on the device while the host sorts the keys
     keys = caller_order_within_blocks(sort_keys(), group, topology.order if topology.is_reordered else None)
     sequence, entry_offsets, device = _sequence(queue, program, keys, corners.degrees, [corners.done])

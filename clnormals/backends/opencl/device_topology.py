@@ -56,12 +56,10 @@ class TopologyConstants:
         """The cluster layout, built on first request with ``vertices``
         ((V, 3) float32, caller order) giving the locality order; None (not
         built, a later request may build it) where they give none
-        (clusters.gives_locality: all points equal).  The caller then runs
-        without the layout: the rows kernels give the same bits."""
+        (clusters.build: all points equal).  The caller then runs without
+        the layout: the rows kernels give the same bits."""
         if self._clusters is not None:  # every call asks: no locks once built
             return self._clusters
-        if not clusters.gives_locality(vertices):
-            return None
         with self._lock:
             if self._clusters is None:
                 group = clusters.group_size(self.context, weighting)

@@ -133,10 +133,7 @@ class Frames:
             grid = self.topology if spacing is None else self.topology.with_spacing(spacing)
             return enqueue_grid_normals(queue, grid, positions, normals, **options)
         if self.crease_angle is None:
-            method = self.method
-            if method == "clusters" and self.workspace.constants.clusters() is None:
-                method = "rows"  # no layout from these positions yet (_build_clusters): the same bits
-            return enqueue_vertex_normals(queue, self.workspace, positions, normals, method=method, **options)
+            return enqueue_vertex_normals(queue, self.workspace, positions, normals, method=self.method, **options)
         return enqueue_corner_normals(
             queue, self.workspace, positions, normals, crease_angle=self.crease_angle, rule=self.rule, **options
         )
@@ -145,7 +142,7 @@ class Frames:
         """Vertex normals of a Topology with method "clusters", and corner
         normals of one without internal reordering, run on its cluster
         layout, built at the first frame whose positions give a locality
-        order (clusters.gives_locality: not the pipeline's warm-up frame of
+        order (clusters.build: not the pipeline's warm-up frame of
         zeros, whose layout ran every later frame ~1.5x as long)."""
         if self.workspace is None or (self.crease_angle is not None and self.topology.is_reordered):
             return False

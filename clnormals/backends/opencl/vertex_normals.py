@@ -39,8 +39,8 @@ def enqueue_vertex_normals(
 
     positions : (V * 3) float32 packed, caller order (device buffer)
     normals : (V * 3) float32 packed, caller order (device buffer, output)
-    method : "clusters" (the cluster layout, which must have been built:
-        TopologyConstants.build_clusters), "rows" (the same sums, the same
+    method : "clusters" (the cluster layout, TopologyConstants.build_clusters;
+        "rows" where none is built yet), "rows" (the same sums, the same
         bits, from the CSR alone), "fused" (one kernel over per-vertex face
         pairs) or "gather" (the face kernel, then a CSR gather)
     check_range : with "clusters", also write the workspace's
@@ -51,10 +51,10 @@ def enqueue_vertex_normals(
     topology = workspace.topology
     n_vertices, n_faces = topology.n_vertices, topology.n_faces
     constants = workspace.constants
+    layout = constants.clusters()
+    if method == "clusters" and layout is None:
+        method = "rows"  # no layout from positions of no extent (clusters.build): the same bits without one
     if method == "clusters":
-        layout = constants.clusters()
-        if layout is None:
-            raise RuntimeError("the cluster layout is built first (TopologyConstants.build_clusters)")
         buffers.poison(queue, normals, 12 * n_vertices)
         return clusters.enqueue_vertex_normals(
             queue,
@@ -219,8 +219,8 @@ def vertex_normals(
     constants = constants_of(topology, queue.context)
     if method == "auto":
         method = "clusters" if constants.prefers_clusters() else "rows"
-    if method == "clusters" and constants.build_clusters(queue, vertices, weighting) is None:
-        method = "rows"  # positions with no locality order build no layout: the same bits without one
+    if method == "clusters":
+        constants.build_clusters(queue, vertices, weighting)
 
     def enqueue(workspace, positions, normals, wait_for):
         return enqueue_vertex_normals(
