@@ -28,9 +28,10 @@
  * SIMD lanes and its memory parallelism come from within a work-item: at
  * 2.22M vertices on PoCL 3.0 the float8 triangle terms took ~17% off the
  * kernel, the prefetch ~15% more, the float8 vertex sums ~7%, the
- * streaming stores ~4% (~13% with the vertices shuffled) and the terms as
- * float4s in local memory ~8% (docs/performance.md).  Both forms give the
- * same bits.
+ * streaming stores ~4% (~13% with the vertices shuffled), the terms as
+ * float4s in local memory ~8% and the points as float4s read by corner ids
+ * unpacked in scalar registers ~10% (docs/performance.md).  Both forms
+ * give the same bits.
  *
  * A vertex with no contributing face gets (0, 0, 0); every other vertex a
  * unit vector.
@@ -408,18 +409,29 @@ CLN_INLINE float8 cln_atan2_nonneg8(float8 y, float8 x)
  * triangle's (u, |u|) into terms (|u| = cln_term_length with
  * CLN_TERM_LENGTHS, else 0) and (angle, max) the corner weights into
  * weights. */
-CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint *triangles, __local const float *px,
-                                    __local const float *py, __local const float *pz, __local float4 *terms,
-                                    __local float *weights)
+CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint *triangles,
+                                    __local const float4 *points, __local float4 *terms, __local float *weights)
 {
-    int8 lane = (int8)(0, 1, 2, 3, 4, 5, 6, 7) + t8;
-    uint8 packed = lane < n_triangles ? cln_load8_uint(triangles + t8) : (uint8)(0u); /* local id 0 past the end */
-    uint8 i0 = packed & 1023u, i1 = (packed >> 10) & 1023u, i2 = (packed >> 20) & 1023u;
-#define CLN_GATHER8(a, i) (float8)(a[i.s0], a[i.s1], a[i.s2], a[i.s3], a[i.s4], a[i.s5], a[i.s6], a[i.s7])
-    float8 x0 = CLN_GATHER8(px, i0), y0 = CLN_GATHER8(py, i0), z0 = CLN_GATHER8(pz, i0);
-    float8 x1 = CLN_GATHER8(px, i1), y1 = CLN_GATHER8(py, i1), z1 = CLN_GATHER8(pz, i1);
-    float8 x2 = CLN_GATHER8(px, i2), y2 = CLN_GATHER8(py, i2), z2 = CLN_GATHER8(pz, i2);
+    /* Each triangle's corner ids unpacked in scalar registers and each
+     * corner's point read as one float4, then transposed to columns: taken
+     * from a uint8, the 24 ids left the vector registers one by one
+     * (vpextrd) and each of the 72 floats took a vinsertps (~10% of the
+     * area kernel at 2.22M on PoCL 3.0).  Not unrolled, the loop kept the
+     * ids in memory and the kernel ran ~20% slower. */
+    uint packed[8];
+#pragma unroll
+    for (int j = 0; j < 8; ++j)
+        packed[j] = t8 + j < n_triangles ? triangles[t8 + j] : 0u; /* local id 0 past the end */
+#define CLN_CORNER(j, k) points[(packed[j] >> (10 * (k))) & 1023u]
+#define CLN_GATHER8(k, x, y, z)                                                                                        \
+    cln_rows_to_columns8(CLN_CORNER(0, k), CLN_CORNER(1, k), CLN_CORNER(2, k), CLN_CORNER(3, k), CLN_CORNER(4, k),     \
+                         CLN_CORNER(5, k), CLN_CORNER(6, k), CLN_CORNER(7, k), x, y, z, &unused)
+    float8 x0, y0, z0, x1, y1, z1, x2, y2, z2, unused;
+    CLN_GATHER8(0, &x0, &y0, &z0);
+    CLN_GATHER8(1, &x1, &y1, &z1);
+    CLN_GATHER8(2, &x2, &y2, &z2);
 #undef CLN_GATHER8
+#undef CLN_CORNER
     float8 ax = x1 - x0, ay = y1 - y0, az = z1 - z0; /* p1 - p0 */
     float8 bx = x2 - x0, by = y2 - y0, bz = z2 - z0; /* p2 - p0 */
     float8 cx, cy, cz;
@@ -479,12 +491,12 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
 }
 #endif /* CLN_LANES == 8 */
 
-/* The local arrays of a cluster's work-group: its table's positions, each
+/* The local arrays of a cluster's work-group: its table's points (w 0), each
  * triangle's term u with its length (terms[t] = (u, |u|), the length 0
  * without CLN_TERM_LENGTHS) and (angle, max) its three corner weights,
  * corner k's at weights[k * CLN_TRIANGLES + t]. */
 #define CLN_CLUSTER_LOCALS                                                               \
-    __local float px[CLN_TABLE], py[CLN_TABLE], pz[CLN_TABLE];                          \
+    __local float4 points[CLN_TABLE];                                                    \
     __local float4 terms[CLN_TRIANGLES] __attribute__((aligned(32))); /* float8 pairs */ \
     __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1]
 
@@ -495,16 +507,14 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
 CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const int2 *ranges,
                                  __global const int *table_offsets, __global const int *table,
                                  __global const int *triangle_offsets,
-                                 __global const uint *triangles, __local float *px, __local float *py,
-                                 __local float *pz, __local float4 *terms, __local float *weights)
+                                 __global const uint *triangles, __local float4 *points, __local float4 *terms,
+                                 __local float *weights)
 {
     int c = get_group_id(0), l = get_local_id(0), group = get_local_size(0);
     int table_start = table_offsets[c], n_table = table_offsets[c + 1] - table_start;
     for (int i = l; i < n_table; i += group) {
         int g = table[table_start + i];
-        px[i] = positions[3 * g];
-        py[i] = positions[3 * g + 1];
-        pz[i] = positions[3 * g + 2];
+        points[i] = (float4)(positions[3 * g], positions[3 * g + 1], positions[3 * g + 2], 0.0f);
     }
 #if CLN_LANES == 8
     /* two ahead: measured as fast as four, and faster than one */
@@ -516,13 +526,12 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
     /* one pass: the local size is >= CLN_TRIANGLES / 8 (a loop here measured
      * ~6% slower over the kernel) */
     if (8 * l < n_triangles)
-        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, px, py, pz, terms, weights);
+        cln_triangle_terms8(8 * l, n_triangles, triangles + triangle_start, points, terms, weights);
 #else
     for (int t = l; t < n_triangles; t += group) {
         uint packed = triangles[triangle_start + t];
         uint i0 = packed & 1023u, i1 = (packed >> 10) & 1023u, i2 = (packed >> 20) & 1023u;
-        float3 p0 = (float3)(px[i0], py[i0], pz[i0]), p1 = (float3)(px[i1], py[i1], pz[i1]),
-               p2 = (float3)(px[i2], py[i2], pz[i2]);
+        float3 p0 = points[i0].xyz, p1 = points[i1].xyz, p2 = points[i2].xyz;
         float x, y, z;
         float3 w;
         cln_triangle_terms(p0, p1, p2, &x, &y, &z, &w);
@@ -610,9 +619,9 @@ CLN_INLINE int cln_magnitude_bits(float x)
     return as_int(x) & 0x7FFFFFFF;
 }
 
-CLN_INLINE int cln_point_magnitude(__local const float *px, __local const float *py, __local const float *pz, int i)
+CLN_INLINE int cln_point_magnitude(float4 p)
 {
-    return cln_max(cln_magnitude_bits(px[i]), cln_max(cln_magnitude_bits(py[i]), cln_magnitude_bits(pz[i])));
+    return cln_max(cln_magnitude_bits(p.x), cln_max(cln_magnitude_bits(p.y), cln_magnitude_bits(p.z)));
 }
 
 /* magnitudes[group] = the largest cln_point_magnitude of the cluster's
@@ -622,21 +631,24 @@ CLN_INLINE int cln_point_magnitude(__local const float *px, __local const float 
  * vectorizes it; ~1% of the vertex kernel), in the GPU form an atomic_max
  * per work-item into *largest, zeroed by work-item 0 before the group's
  * first barrier.  Every work-item calls it (the GPU form holds a barrier). */
-CLN_INLINE void cln_store_magnitude(int n_owned, __local const float *px, __local const float *py,
-                                    __local const float *pz, __local int *largest, __global uint *magnitudes)
+CLN_INLINE void cln_store_magnitude(int n_owned, __local const float4 *points, __local int *largest,
+                                    __global uint *magnitudes)
 {
     int l = get_local_id(0);
     bool wanted = magnitudes != 0;
 #if CLN_LANES == 8
     if (wanted && l == 0) {
+        /* over the floats of the points, w (0) among them: a loop LLVM
+         * vectorizes, where by point it did not */
+        __local const float *coordinates = (__local const float *)points;
         int most = 0;
-        for (int i = 0; i < n_owned; ++i)
-            most = cln_max(most, cln_point_magnitude(px, py, pz, i));
+        for (int i = 0; i < 4 * n_owned; ++i)
+            most = cln_max(most, cln_magnitude_bits(coordinates[i]));
         magnitudes[get_group_id(0)] = (uint)most;
     }
 #else
     if (wanted && l < n_owned)
-        atomic_max(largest, cln_point_magnitude(px, py, pz, l));
+        atomic_max(largest, cln_point_magnitude(points[l]));
     barrier(CLK_LOCAL_MEM_FENCE); /* reached always: behind an early return (uniform) PoCL 3.0 gave wrong bits */
     if (wanted && l == 0)
         magnitudes[get_group_id(0)] = (uint)*largest;
@@ -684,10 +696,10 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
     CLN_CLUSTER_LOCALS;
     CLN_MAGNITUDE_LOCAL;
     int table_start = cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles,
-                                        px, py, pz, terms, weights);
+                                        points, terms, weights);
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
-    cln_store_magnitude(n_owned, px, py, pz, &largest, magnitudes);
+    cln_store_magnitude(n_owned, points, &largest, magnitudes);
 #if CLN_LANES == 8
     /* owned vertices [v8, v8 + 8): eight independent sums in flight, one
      * float8 normalization, then the stores by caller id */
@@ -972,11 +984,10 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
 {
     CLN_CLUSTER_LOCALS;
     CLN_MAGNITUDE_LOCAL;
-    cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles, px, py, pz, terms,
-                      weights); /* stage 1 stores by sequence index: the table start unused */
+    cln_cluster_terms(positions, ranges, table_offsets, table, triangle_offsets, triangles, points, terms, weights); /* stage 1 stores by sequence index: the table start unused */
     int2 range = ranges[get_group_id(0)];
     int l = get_local_id(0), n_owned = range.y - range.x;
-    cln_store_magnitude(n_owned, px, py, pz, &largest, magnitudes);
+    cln_store_magnitude(n_owned, points, &largest, magnitudes);
 #if CLN_LANES == 8
     /* vertex_normals_clusters' m, eight at a time, then their test */
     int v8 = 8 * l;

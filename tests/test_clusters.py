@@ -263,8 +263,26 @@ def test_limits_follow_the_devices_local_memory():
 
     assert clusters.limits(Device(48 * 1024)) == clusters.LARGE
     assert clusters.limits(Device(32 * 1024)) == clusters.SMALL
-    assert clusters.LARGE.local_bytes < 40 * 1024 and clusters.SMALL.local_bytes <= 32 * 1024
+    assert clusters.LARGE.local_bytes <= 40 * 1024 and clusters.SMALL.local_bytes <= 24 * 1024
     assert clusters.LARGE.hash >= 2 * clusters.LARGE.table and clusters.LARGE.table <= 1024
+
+
+@pytest.mark.parametrize("lanes", [8, 1])
+def test_limits_count_the_kernels_local_memory(queue, lanes):
+    """Limits.local_bytes is what the compiled weighted kernel takes (the
+    GPU form's one local int beside it), so limits() leaves what it says."""
+    bounds = clusters.limits(queue.device)
+    kernel = clusters.kernels(
+        queue.context,
+        "vertex_normals_clusters.cl",
+        CLN_WEIGHTING=clusters.WEIGHTINGS.index("angle"),
+        CLN_TABLE=bounds.table,
+        CLN_TRIANGLES=bounds.triangles,
+        CLN_PACKED_POSITIONS=1,
+        CLN_LANES=lanes,
+    )["vertex_normals_clusters"]
+    taken = kernel.get_work_group_info(cl.kernel_work_group_info.LOCAL_MEM_SIZE, queue.device)
+    assert bounds.local_bytes <= taken <= bounds.local_bytes + 16
 
 
 @pytest.mark.parametrize("reorder", [None, "rcm"])

@@ -54,9 +54,10 @@ class Limits:
     @property
     def local_bytes(self) -> int:
         """A work-group's local arrays with the angle and max weightings:
-        4 B per table entry and coordinate, 16 B per triangle's term, 12 B
-        per triangle's corner weights (the other weightings: 28 B less)."""
-        return 12 * self.table + 28 * self.triangles
+        16 B per table entry's point (a float4), 16 B per triangle's term,
+        12 B per triangle's corner weights (the other weightings: 12 B a
+        triangle less; the GPU form: 4 B more)."""
+        return 16 * self.table + 28 * self.triangles
 
 
 LARGE = Limits(group=384, table=768, triangles=1024)
@@ -68,11 +69,11 @@ twice); then, once a cluster's vertices were in caller order
 (caller_order_within_blocks), 384 (table 768) against 256: area 23.0 ->
 22.0 and 23.6 -> 22.5, angle 35.3 -> 34.0, shuffled 45.1 -> 43.6, at 1.36
 table entries a vertex and 1.17 triangles a face (512 with 2048 triangles:
-no better, shuffled slower).  Its weighted kernels take 38 KB of local
+no better, shuffled slower).  Its weighted kernels take 40 KB of local
 memory."""
 SMALL = Limits(group=128, table=256, triangles=512)
 """For a device with less local memory than LARGE needs with room to spare
-(OpenCL guarantees 32 KB); ~17 KB a group."""
+(OpenCL guarantees 32 KB); ~18 KB a group."""
 
 
 def limits(device: cl.Device) -> Limits:
