@@ -246,6 +246,13 @@ CLN_INLINE void cln_unpack8(float8 v, float *a)
     a[0] = v.s0, a[1] = v.s1, a[2] = v.s2, a[3] = v.s3, a[4] = v.s4, a[5] = v.s5, a[6] = v.s6, a[7] = v.s7;
 }
 
+/* vstore8 to global memory, lane by lane (joined into one vector store):
+ * PoCL 3.0 calls vstore8 out of line. */
+CLN_INLINE void cln_store8_global(float8 v, __global float *p)
+{
+    p[0] = v.s0, p[1] = v.s1, p[2] = v.s2, p[3] = v.s3, p[4] = v.s4, p[5] = v.s5, p[6] = v.s6, p[7] = v.s7;
+}
+
 /* Eight float4 rows and four float8 columns, one into the other (pure
  * data movement, so the same bits either way).  Unless CLN_PORTABLE, as
  * clang's shuffles: two unpacks and a 128-bit permute per result pair,
@@ -285,6 +292,18 @@ CLN_INLINE void cln_rows_to_columns8(float4 s0, float4 s1, float4 s2, float4 s3,
     *z = CLN_SHUFFLE(zw01, zw23, 0, 1, 8, 9, 4, 5, 12, 13);
     *w = CLN_SHUFFLE(zw01, zw23, 2, 3, 10, 11, 6, 7, 14, 15);
 }
+
+/* rows[3k .. 3k + 3) = (x.sk, y.sk, z.sk) for k < 8: three 32-byte stores,
+ * rows 4-byte aligned (each store lane by lane, which LLVM joins) */
+CLN_INLINE void cln_columns_to_xyz8(float8 x, float8 y, float8 z, __global float *rows)
+{
+    float8 xy0 = CLN_SHUFFLE(x, y, 0, 8, -1, 1, 9, -1, 2, 10); /* x0 y0 _ x1 y1 _ x2 y2 */
+    float8 xy1 = CLN_SHUFFLE(x, y, -1, 3, 11, -1, 4, 12, -1, 5); /* _ x3 y3 _ x4 y4 _ x5 */
+    float8 xy2 = CLN_SHUFFLE(x, y, 13, -1, 6, 14, -1, 7, 15, -1); /* y5 _ x6 y6 _ x7 y7 _ */
+    cln_store8_global(CLN_SHUFFLE(xy0, z, 0, 1, 8, 3, 4, 9, 6, 7), rows);
+    cln_store8_global(CLN_SHUFFLE(xy1, z, 10, 1, 2, 11, 4, 5, 12, 7), rows + 8);
+    cln_store8_global(CLN_SHUFFLE(xy2, z, 0, 13, 2, 3, 14, 5, 6, 15), rows + 16);
+}
 #undef CLN_SHUFFLE
 #else
 CLN_INLINE void cln_columns_to_rows8(float8 x, float8 y, float8 z, float8 w, __local float4 *rows)
@@ -302,6 +321,14 @@ CLN_INLINE void cln_rows_to_columns8(float4 s0, float4 s1, float4 s2, float4 s3,
     *y = (float8)(s0.y, s1.y, s2.y, s3.y, s4.y, s5.y, s6.y, s7.y);
     *z = (float8)(s0.z, s1.z, s2.z, s3.z, s4.z, s5.z, s6.z, s7.z);
     *w = (float8)(s0.w, s1.w, s2.w, s3.w, s4.w, s5.w, s6.w, s7.w);
+}
+
+CLN_INLINE void cln_columns_to_xyz8(float8 x, float8 y, float8 z, __global float *rows)
+{
+    float a[3][8];
+    cln_unpack8(x, a[0]), cln_unpack8(y, a[1]), cln_unpack8(z, a[2]);
+    for (int k = 0; k < 8; ++k)
+        rows[3 * k] = a[0][k], rows[3 * k + 1] = a[1][k], rows[3 * k + 2] = a[2][k];
 }
 #endif
 
@@ -1013,7 +1040,14 @@ __kernel void corner_normals_clusters(__global const float *positions, __global 
             near[0] = keeps.s0, near[1] = keeps.s1, near[2] = keeps.s2, near[3] = keeps.s3, near[4] = keeps.s4,
             near[5] = keeps.s5, near[6] = keeps.s6, near[7] = keeps.s7;
         }
-        for (int j = 0; j < count; ++j) {
+        bool all_near = count == 8 && near[0] && near[1] && near[2] && near[3] && near[4] && near[5] && near[6] &&
+                        near[7];
+        if (all_near) { /* (~75% of eights at 30 degrees) */
+            cln_columns_to_xyz8(cln_pack8(x), cln_pack8(y), cln_pack8(z), vertex_normals + 3 * first);
+            for (int j = 0; j < 8; ++j)
+                kinds[first + j] = CLN_ONE_NORMAL;
+        }
+        for (int j = 0; j < count && !all_near; ++j) {
             if (near[j])
                 cln_store_corner_stage(first + j, CLN_ONE_NORMAL, kinds, vertex_normals, x[j], y[j], z[j]);
             else
