@@ -18,8 +18,9 @@
  * limits the layout was built with; CLN_PACKED_POSITIONS (clnormals.h), the
  * layout of vertex_normals_rows' positions; CLN_LANES, the cluster kernels'
  * form: 1 (GPUs) one triangle and one vertex per work-item at a time, 8
- * (CPUs) eight of each in float8, the next clusters' positions prefetched
- * and the vertex normals written with streaming stores (CLN_STORE_ONCE);
+ * (CPUs) eight of each in float8, the table gathered by one work-item,
+ * which prefetches the positions of the cluster two ahead, and the vertex
+ * normals written with streaming stores (CLN_STORE_ONCE);
  * optionally CLN_PORTABLE, the CPU form's code: 0 (the default with clang)
  * with clang's vector shuffles and, on x86, its streaming stores and one
  * instruction of inline assembly (cln_any8); 1 (the default elsewhere)
@@ -30,7 +31,8 @@
  * kernel, the prefetch ~15% more, the float8 vertex sums ~7%, the
  * streaming stores ~4% (~13% with the vertices shuffled), the terms as
  * float4s in local memory ~8% and the points as float4s read by corner ids
- * unpacked in scalar registers ~10% (docs/performance.md).  Both forms
+ * unpacked in scalar registers ~10%, the gather and the prefetch in one
+ * work-item's loop ~7% (~14% shuffled; docs/performance.md).  Both forms
  * give the same bits.
  *
  * A vertex with no contributing face gets (0, 0, 0); every other vertex a
@@ -505,17 +507,6 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
     cln_columns_to_rows8(cx, cy, cz, length, terms + t8);
 }
 
-/* Prefetch the rows cluster `ahead` reads (its table's positions).  Its
- * output rows are not: with streaming stores (CLN_STORE_ONCE) prefetching
- * them for writing measured ~15% slower, without them it was a gain. */
-CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions, __global const int *table_offsets,
-                                     __global const int *table)
-{
-    int l = get_local_id(0), group = get_local_size(0);
-    int start = table_offsets[ahead], n_table = table_offsets[ahead + 1] - start;
-    for (int i = l; i < n_table; i += group)
-        __builtin_prefetch(positions + 3 * table[start + i]);
-}
 #endif /* CLN_LANES == 8 */
 
 /* The local arrays of a cluster's work-group: its table's points (w 0), each
@@ -527,10 +518,48 @@ CLN_INLINE void cln_prefetch_cluster(int ahead, __global const float *positions,
     __local float4 terms[CLN_TRIANGLES] __attribute__((aligned(32))); /* float8 pairs */ \
     __local float weights[CLN_CORNER_WEIGHTED ? 3 * CLN_TRIANGLES : 1]
 
+/* The table's points (n_table entries from table_start) into local memory.
+ * The CPU form (CLN_LANES 8) in one loop of work-item 0, which also
+ * prefetches the positions of the cluster two ahead (two measured as fast
+ * as four, and faster than one), entry i beside entry i: against a loop
+ * per work-item, each of some 8 entries, and a second such loop for the
+ * prefetch, ~3-7% off the vertex kernel in file order at 2.22M and ~13%
+ * shuffled.  (The output rows are not prefetched: with the streaming
+ * stores, prefetching them for writing measured ~15% slower.)  The GPU
+ * form: each work-item its share. */
+CLN_INLINE void cln_gather_points(int table_start, int n_table, __global const float *positions,
+                                  __global const int *table_offsets, __global const int *table,
+                                  __local float4 *points)
+{
+    int l = get_local_id(0);
+#define CLN_GATHER_POINT(i)                                                                                            \
+    do {                                                                                                               \
+        int g = table[table_start + (i)];                                                                              \
+        points[i] = (float4)(positions[3 * g], positions[3 * g + 1], positions[3 * g + 2], 0.0f);                      \
+    } while (0)
+#if CLN_LANES == 8
+    if (l == 0) {
+        int ahead = cln_min((int)get_group_id(0) + 2, (int)get_num_groups(0) - 1);
+        int ahead_start = table_offsets[ahead], n_ahead = table_offsets[ahead + 1] - ahead_start;
+        for (int i = 0; i < n_table; ++i) {
+            if (i < n_ahead)
+                __builtin_prefetch(positions + 3 * table[ahead_start + i]);
+            CLN_GATHER_POINT(i);
+        }
+        for (int i = n_table; i < n_ahead; ++i)
+            __builtin_prefetch(positions + 3 * table[ahead_start + i]);
+    }
+#else
+    for (int i = l; i < n_table; i += get_local_size(0))
+        CLN_GATHER_POINT(i);
+#endif
+#undef CLN_GATHER_POINT
+}
+
 /* The first two phases of a cluster's work-group: gather the table's
- * positions into local memory (CLN_LANES 8: and prefetch those of the
- * cluster two ahead), then each triangle's terms (once).  Every work-item of the group calls it (it holds
- * the barriers).  Returns the cluster's table start. */
+ * points into local memory (cln_gather_points), then each triangle's terms
+ * (once).  Every work-item of the group calls it (it holds the barriers).
+ * Returns the cluster's table start. */
 CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const int2 *ranges,
                                  __global const int *table_offsets, __global const int *table,
                                  __global const int *triangle_offsets,
@@ -539,14 +568,7 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
 {
     int c = get_group_id(0), l = get_local_id(0), group = get_local_size(0);
     int table_start = table_offsets[c], n_table = table_offsets[c + 1] - table_start;
-    for (int i = l; i < n_table; i += group) {
-        int g = table[table_start + i];
-        points[i] = (float4)(positions[3 * g], positions[3 * g + 1], positions[3 * g + 2], 0.0f);
-    }
-#if CLN_LANES == 8
-    /* two ahead: measured as fast as four, and faster than one */
-    cln_prefetch_cluster(cln_min(c + 2, (int)get_num_groups(0) - 1), positions, table_offsets, table);
-#endif
+    cln_gather_points(table_start, n_table, positions, table_offsets, table, points);
     barrier(CLK_LOCAL_MEM_FENCE);
     int triangle_start = triangle_offsets[c], n_triangles = triangle_offsets[c + 1] - triangle_start;
 #if CLN_LANES == 8
