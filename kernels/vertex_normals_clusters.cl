@@ -375,25 +375,40 @@ CLN_INLINE float8 cln_diff_of_products8(float8 a, float8 b, float8 c, float8 d)
     return cln_fma8(a, b, -w) - error;
 }
 
+/* cln_cross, 8 lanes */
+CLN_INLINE void cln_cross8(float8 ux, float8 uy, float8 uz, float8 vx, float8 vy, float8 vz, float8 *cx, float8 *cy,
+                           float8 *cz)
+{
+    *cx = cln_diff_of_products8(uy, vz, uz, vy);
+    *cy = cln_diff_of_products8(uz, vx, ux, vz);
+    *cz = cln_diff_of_products8(ux, vy, uy, vx);
+}
+
 /* cln_guarded_cross of a = (ax, ay, az) and b, 8 lanes: the plain product,
- * and where a lane is a sliver (rare) every lane again through the scalar
- * form, which reaches the same plain product and the same test. */
+ * and where a lane is a sliver (rare) cln_stable_cross's, lane by lane the
+ * scalar forms' expressions (so the same test and the same bits).  In
+ * vectors, not through the scalar form lane by lane: that one's private
+ * arrays made LLVM pass every eight's product through memory, sliver or
+ * not (~5% of the vertex kernel at 2.22M, measured on PoCL 3.0). */
 CLN_INLINE void cln_guarded_cross8(float8 ax, float8 ay, float8 az, float8 bx, float8 by, float8 bz, float8 *cx,
                                    float8 *cy, float8 *cz)
 {
-    *cx = cln_diff_of_products8(ay, bz, az, by);
-    *cy = cln_diff_of_products8(az, bx, ax, bz);
-    *cz = cln_diff_of_products8(ax, by, ay, bx);
-    int8 sliver = *cx * *cx + *cy * *cy + *cz * *cz <
-                  0.01f * (ax * ax + ay * ay + az * az) * (bx * bx + by * by + bz * bz);
-    if (cln_any8(sliver)) {
-        float a[3][8], b[3][8], c[3][8];
-        cln_unpack8(ax, a[0]), cln_unpack8(ay, a[1]), cln_unpack8(az, a[2]);
-        cln_unpack8(bx, b[0]), cln_unpack8(by, b[1]), cln_unpack8(bz, b[2]);
-        for (int k = 0; k < 8; ++k)
-            cln_guarded_cross((float3)(a[0][k], a[1][k], a[2][k]), (float3)(b[0][k], b[1][k], b[2][k]), &c[0][k],
-                              &c[1][k], &c[2][k]);
-        *cx = cln_pack8(c[0]), *cy = cln_pack8(c[1]), *cz = cln_pack8(c[2]);
+    cln_cross8(ax, ay, az, bx, by, bz, cx, cy, cz);
+    float8 aa = ax * ax + ay * ay + az * az, bb = bx * bx + by * by + bz * bz;
+    int8 sliver = *cx * *cx + *cy * *cy + *cz * *cz < 0.01f * aa * bb;
+    if (cln_any8(sliver)) { /* cln_stable_cross */
+        float8 ex = bx - ax, ey = by - ay, ez = bz - az;
+        float8 ee = ex * ex + ey * ey + ez * ez;
+        int8 a_longest = (aa >= bb) & (aa >= ee); /* use b x e */
+        int8 b_longest = ~a_longest & (bb >= ee); /* use a x e */
+        int8 use_e = a_longest | b_longest;     /* else e is longest: a x b */
+        float8 ux = a_longest ? bx : ax, uy = a_longest ? by : ay, uz = a_longest ? bz : az;
+        float8 vx = use_e ? ex : bx, vy = use_e ? ey : by, vz = use_e ? ez : bz;
+        float8 sx, sy, sz;
+        cln_cross8(ux, uy, uz, vx, vy, vz, &sx, &sy, &sz);
+        *cx = sliver ? sx : *cx;
+        *cy = sliver ? sy : *cy;
+        *cz = sliver ? sz : *cz;
     }
 }
 
