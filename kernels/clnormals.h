@@ -129,11 +129,13 @@ CLN_INLINE float3 cln_select3(float3 a, float3 b, int3 c)
 #if CLN_PACKED_POSITIONS
 #define CLN_POSITIONS __global const float *
 #define CLN_POSITION(p, i) cln_load3_scalar((i), (p))
+#define CLN_POSITION_ADDRESS(p, i) ((p) + 3 * (i))
 #define CLN_LOAD_XYZ(p, i, X, Y, Z) \
     { int o_ = 3 * (i); X = (p)[o_]; Y = (p)[o_ + 1]; Z = (p)[o_ + 2]; }
 #else
 #define CLN_POSITIONS __global const float4 *
 #define CLN_POSITION(p, i) ((p)[(i)].xyz)
+#define CLN_POSITION_ADDRESS(p, i) ((p) + (i))
 #define CLN_LOAD_XYZ(p, i, X, Y, Z) \
     { float4 q_ = (p)[(i)]; X = q_.x; Y = q_.y; Z = q_.z; }
 #endif

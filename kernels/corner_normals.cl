@@ -192,15 +192,20 @@ __kernel void corner_normals_fused(CLN_POSITIONS positions,
 #define CLN_IS_ZERO(s) (!(nx[s] != 0.0f || ny[s] != 0.0f || nz[s] != 0.0f))
 #define CLN_HAS(mask, s, t) (((mask) >> CLN_PAIR_BIT((s) < (t) ? (s) : (t), (s) < (t) ? (t) : (s))) & 1)
 
-/* Row c (an internal corner) of the output: face_order maps its face. */
-CLN_INLINE void cln_store_row(float *s, int c, __global const int *face_order, __global float *normals)
+/* The output row of internal corner c: face_order maps its face. */
+CLN_INLINE int cln_output_row(int c, __global const int *face_order)
 {
 #if CLN_FACE_ORDER
-    int row = face_order[c / 3] * 3 + c % 3;
+    return face_order[c / 3] * 3 + c % 3;
 #else
-    int row = c;
+    return c;
 #endif
-    cln_store_unit(s[0], s[1], s[2], row, normals);
+}
+
+/* Row c (an internal corner) of the output. */
+CLN_INLINE void cln_store_row(float *s, int c, __global const int *face_order, __global float *normals)
+{
+    cln_store_unit(s[0], s[1], s[2], cln_output_row(c, face_order), normals);
 }
 
 /* Per-slot sums of v from its pair bits, stored in its corners' output
@@ -326,6 +331,23 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
 {
     int first = (int)get_global_id(0) * span;
     int last = first < n_vertices - span ? first + span : n_vertices;
+#if CLN_PREFETCH
+    /* the positions and output rows of the span's crease vertices first,
+     * so that their misses overlap: vertex after vertex, each waited on
+     * memory at every step (~15% of this kernel at 2.22M) */
+    for (int i = first; i < last; ++i)
+        if (kinds[i] == CLN_PER_SLOT) {
+            int v = by_sequence ? sequence[i] : i;
+            int begin = csr_offsets[v], degree = cln_min(csr_offsets[v + 1] - begin, CLN_SLOTS);
+            for (int s = 0; s < CLN_SLOTS; ++s) {
+                int slot = 2 * (s * n_vertices + v);
+                __builtin_prefetch(CLN_POSITION_ADDRESS(positions, slots[slot]));
+                __builtin_prefetch(CLN_POSITION_ADDRESS(positions, slots[slot + 1]));
+            }
+            for (int s = 0; s < degree; ++s)
+                __builtin_prefetch(normals + 3 * cln_output_row(csr_corners[begin + s], face_order), 1);
+        }
+#endif
     for (int i = first; i < last; ++i)
         if (kinds[i] == CLN_PER_SLOT)
             cln_crease_vertex(by_sequence ? sequence[i] : i, positions, slots, CLN_FAN_ARGUMENT(slot_links) csr_offsets,
