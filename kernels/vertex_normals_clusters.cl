@@ -32,7 +32,7 @@
  * streaming stores ~4% (~13% with the vertices shuffled), the terms as
  * float4s in local memory ~8% and the points as float4s read by corner ids
  * unpacked in scalar registers ~10%, the gather and the prefetch in one
- * work-item's loop ~7% (~14% shuffled; docs/performance.md).  Both forms
+ * work-item's loop ~7% (~5% shuffled; docs/performance.md).  Both forms
  * give the same bits.
  *
  * A vertex with no contributing face gets (0, 0, 0); every other vertex a
@@ -389,7 +389,7 @@ CLN_INLINE void cln_cross8(float8 ux, float8 uy, float8 uz, float8 vx, float8 vy
  * scalar forms' expressions (so the same test and the same bits).  In
  * vectors, not through the scalar form lane by lane: that one's private
  * arrays made LLVM pass every eight's product through memory, sliver or
- * not (~5% of the vertex kernel at 2.22M, measured on PoCL 3.0). */
+ * not (~2.5% of the vertex kernel at 2.22M, measured on PoCL 3.0). */
 CLN_INLINE void cln_guarded_cross8(float8 ax, float8 ay, float8 az, float8 bx, float8 by, float8 bz, float8 *cx,
                                    float8 *cy, float8 *cz)
 {
@@ -538,7 +538,7 @@ CLN_INLINE void cln_triangle_terms8(int t8, int n_triangles, __global const uint
  * prefetches the positions of the cluster two ahead (two measured as fast
  * as four, and faster than one), entry i beside entry i: against a loop
  * per work-item, each of some 8 entries, and a second such loop for the
- * prefetch, ~3-7% off the vertex kernel in file order at 2.22M and ~13%
+ * prefetch, ~7% off the vertex kernel in file order at 2.22M and ~5%
  * shuffled.  (The output rows are not prefetched: with the streaming
  * stores, prefetching them for writing measured ~15% slower.)  The GPU
  * form: each work-item its share. */
