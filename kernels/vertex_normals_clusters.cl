@@ -615,25 +615,31 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
  * in x, y, z, and (CLN_TERM_LENGTHS) the sum of their lengths in w, each
  * lane as cln_add_term and cln_add_length take it; with CLN_TERM_LENGTHS
  * also the least length into *least. */
+/* One entry's term added to *sum (and its length's minimum into *lowest),
+ * as cln_cluster_sum adds each. */
+CLN_INLINE void cln_add_entry(uint entry, __local const float4 *terms, __local const float *weights, float4 *sum,
+                              float *lowest)
+{
+    uint t = entry >> 2;
+    float4 term = terms[t];
+#if CLN_CORNER_WEIGHTED
+    float w = weights[(entry & 3u) * CLN_TRIANGLES + t];
+    *sum += w * term;
+    float length = w * term.w;
+#else
+    *sum += term;
+    float length = term.w;
+#endif
+    *lowest = length < *lowest ? length : *lowest;
+}
+
 CLN_INLINE float4 cln_cluster_sum(int begin, int end, __global const ushort *entries, __local const float4 *terms,
                                   __local const float *weights, float *least)
 {
     float4 sum = (float4)(0.0f);
     float lowest = FLT_MAX;
-    for (int e = begin; e < end; ++e) {
-        uint entry = entries[e];
-        uint t = entry >> 2;
-        float4 term = terms[t];
-#if CLN_CORNER_WEIGHTED
-        float w = weights[(entry & 3u) * CLN_TRIANGLES + t];
-        sum += w * term;
-        float length = w * term.w;
-#else
-        sum += term;
-        float length = term.w;
-#endif
-        lowest = length < lowest ? length : lowest;
-    }
+    for (int e = begin; e < end; ++e)
+        cln_add_entry(entries[e], terms, weights, &sum, &lowest);
     *least = lowest;
     return sum;
 }
@@ -658,11 +664,49 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
                                   __local const float *weights, float *x, float *y, float *z, float *total,
                                   float *least, float *squared)
 {
+    float4 s0, s1, s2, s3, s4, s5, s6, s7;
+    if (count == 8) {
+        /* the entries all eight have, stepped side by side (eight
+         * independent chains of adds), then each row's rest on its own;
+         * each row's terms still in its order, so the same sums */
+        __global const int *o = entry_offsets + first;
+        int b0 = o[0], b1 = o[1], b2 = o[2], b3 = o[3], b4 = o[4], b5 = o[5], b6 = o[6], b7 = o[7], b8 = o[8];
+        int common = cln_min(cln_min(cln_min(b1 - b0, b2 - b1), cln_min(b3 - b2, b4 - b3)),
+                             cln_min(cln_min(b5 - b4, b6 - b5), cln_min(b7 - b6, b8 - b7)));
+        float l0 = FLT_MAX, l1 = FLT_MAX, l2 = FLT_MAX, l3 = FLT_MAX, l4 = FLT_MAX, l5 = FLT_MAX, l6 = FLT_MAX,
+              l7 = FLT_MAX;
+        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = (float4)(0.0f);
+        for (int e = 0; e < common; ++e) {
+            cln_add_entry(entries[b0 + e], terms, weights, &s0, &l0);
+            cln_add_entry(entries[b1 + e], terms, weights, &s1, &l1);
+            cln_add_entry(entries[b2 + e], terms, weights, &s2, &l2);
+            cln_add_entry(entries[b3 + e], terms, weights, &s3, &l3);
+            cln_add_entry(entries[b4 + e], terms, weights, &s4, &l4);
+            cln_add_entry(entries[b5 + e], terms, weights, &s5, &l5);
+            cln_add_entry(entries[b6 + e], terms, weights, &s6, &l6);
+            cln_add_entry(entries[b7 + e], terms, weights, &s7, &l7);
+        }
+#define CLN_ROW_REST(j, begin, end)                                                                                    \
+    for (int e = (begin) + common; e < (end); ++e)                                                                     \
+        cln_add_entry(entries[e], terms, weights, &s##j, &l##j);                                                       \
+    least[j] = l##j
+        CLN_ROW_REST(0, b0, b1);
+        CLN_ROW_REST(1, b1, b2);
+        CLN_ROW_REST(2, b2, b3);
+        CLN_ROW_REST(3, b3, b4);
+        CLN_ROW_REST(4, b4, b5);
+        CLN_ROW_REST(5, b5, b6);
+        CLN_ROW_REST(6, b6, b7);
+        CLN_ROW_REST(7, b7, b8);
+#undef CLN_ROW_REST
+    }
+    else {
 #define CLN_LANE_SUM(j) \
     ((j) < count ? cln_vertex_sum(first + (j), entry_offsets, entries, terms, weights, &least[j]) : (float4)(0.0f))
-    float4 s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
-    float4 s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
+        s0 = CLN_LANE_SUM(0), s1 = CLN_LANE_SUM(1), s2 = CLN_LANE_SUM(2), s3 = CLN_LANE_SUM(3);
+        s4 = CLN_LANE_SUM(4), s5 = CLN_LANE_SUM(5), s6 = CLN_LANE_SUM(6), s7 = CLN_LANE_SUM(7);
 #undef CLN_LANE_SUM
+    }
     float8 nx, ny, nz, lengths;
     cln_rows_to_columns8(s0, s1, s2, s3, s4, s5, s6, s7, &nx, &ny, &nz, &lengths);
 #if CLN_TERM_LENGTHS
