@@ -656,7 +656,10 @@ CLN_INLINE float4 cln_vertex_sum(int i, __global const int *entry_offsets, __glo
  * into x, y, z[0 .. 8) (lane j: vertex first + j; past count: 0): their
  * eight sums side by side, then one float8 normalization.  The sums are
  * written out lane by lane: as a loop LLVM kept the lanes in memory and
- * they ran ~20% slower.  With CLN_TERM_LENGTHS also each lane's sum of its
+ * they ran ~20% slower.  A full eight steps through the entries its eight
+ * rows all have in one loop (~5% off the area kernel at 2.22M; a step
+ * past a row's end with a select instead measured slower), and then each
+ * row's rest.  With CLN_TERM_LENGTHS also each lane's sum of its
  * terms' lengths, the least and its raw sum's squared length into total,
  * least and squared[0 .. 8). */
 CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entry_offsets,
