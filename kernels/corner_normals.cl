@@ -254,11 +254,9 @@ CLN_INLINE void cln_crease_vertex(int v, CLN_POSITIONS positions, __global const
      * n_slots (= CLN_SLOTS) comes at run time to keep this kernel scalar:
      * vectorized across work-items, every lane runs the whole body although
      * ~99% of them return at once (measured ~8x slower) */
-    for (int s = 0; s < n_slots; ++s) {
-#pragma unroll
+    for (int s = 0; s < n_slots; ++s) /* (the inner loop's trip count depends on s: not unrolled) */
         for (int t = s + 1; t < CLN_SLOTS; ++t)
             chosen |= CLN_SMOOTH(s, t) ? 1 << CLN_PAIR_BIT(s, t) : 0;
-    }
 #else
     /* row[s]: bit t set when slot t is in slot s's fan.  Start from the
      * smooth links, then square the relation three times (paths of up to 8
