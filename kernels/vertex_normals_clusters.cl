@@ -633,13 +633,20 @@ CLN_INLINE void cln_add_entry(uint entry, __local const float4 *terms, __local c
     *lowest = length < *lowest ? length : *lowest;
 }
 
+/* cln_add_entry for entries [begin, end), in order. */
+CLN_INLINE void cln_add_entries(int begin, int end, __global const ushort *entries, __local const float4 *terms,
+                                __local const float *weights, float4 *sum, float *lowest)
+{
+    for (int e = begin; e < end; ++e)
+        cln_add_entry(entries[e], terms, weights, sum, lowest);
+}
+
 CLN_INLINE float4 cln_cluster_sum(int begin, int end, __global const ushort *entries, __local const float4 *terms,
                                   __local const float *weights, float *least)
 {
     float4 sum = (float4)(0.0f);
     float lowest = FLT_MAX;
-    for (int e = begin; e < end; ++e)
-        cln_add_entry(entries[e], terms, weights, &sum, &lowest);
+    cln_add_entries(begin, end, entries, terms, weights, &sum, &lowest);
     *least = lowest;
     return sum;
 }
@@ -690,8 +697,7 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
             cln_add_entry(entries[b7 + e], terms, weights, &s7, &l7);
         }
 #define CLN_ROW_REST(j, begin, end)                                                                                    \
-    for (int e = (begin) + common; e < (end); ++e)                                                                     \
-        cln_add_entry(entries[e], terms, weights, &s##j, &l##j);                                                       \
+    cln_add_entries((begin) + common, (end), entries, terms, weights, &s##j, &l##j);                                   \
     least[j] = l##j
         CLN_ROW_REST(0, b0, b1);
         CLN_ROW_REST(1, b1, b2);

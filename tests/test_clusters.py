@@ -268,20 +268,13 @@ def test_limits_follow_the_devices_local_memory():
 
 
 @pytest.mark.parametrize("lanes", [8, 1])
-def test_limits_count_the_kernels_local_memory(queue, lanes):
+def test_limits_count_the_kernels_local_memory(queue, lanes, monkeypatch):
     """Limits.local_bytes is what the compiled weighted kernel takes (the
     GPU form's one local int beside it), so limits() leaves what it says."""
-    bounds = clusters.limits(queue.device)
-    kernel = clusters.kernels(
-        queue.context,
-        "vertex_normals_clusters.cl",
-        CLN_WEIGHTING=clusters.WEIGHTINGS.index("angle"),
-        CLN_TABLE=bounds.table,
-        CLN_TRIANGLES=bounds.triangles,
-        CLN_PACKED_POSITIONS=1,
-        CLN_LANES=lanes,
-    )["vertex_normals_clusters"]
+    monkeypatch.setattr(clusters, "lanes", lambda device: lanes)  # the form built here, as the forms' test does
+    kernel = clusters._program(queue.context, "angle")["vertex_normals_clusters"]
     taken = kernel.get_work_group_info(cl.kernel_work_group_info.LOCAL_MEM_SIZE, queue.device)
+    bounds = clusters.limits(queue.device)
     assert bounds.local_bytes <= taken <= bounds.local_bytes + 16
 
 
