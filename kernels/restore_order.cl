@@ -1,8 +1,17 @@
-/* restore_order -- bring per-vertex rows from the topology's internal order
- * back to the caller's order (the inverse of gather_positions).
+#ifndef CLN_PREFETCH
+#define CLN_PREFETCH 0
+#endif
+
+/* restore_order -- bring per-vertex rows from an internal order (the
+ * topology's, or a cluster layout's sequence) back to the caller's order
+ * (the inverse of gather_positions).
  *
- * One work-item per caller vertex v (global size may exceed n_vertices);
- * reads are scattered, writes sequential (cheaper than the reverse here).
+ * One work-item per `span` caller vertices, from span * id (global size
+ * may exceed n_vertices / span); reads are scattered, writes sequential
+ * (cheaper than the reverse here).  On a CPU (CLN_PREFETCH, span 16) each
+ * work-item prefetches the row 32 vertices ahead: the scattered reads
+ * otherwise wait on memory one by one (shuffled 2.22M vertices: ~13 ms
+ * one row a work-item without prefetch, ~9.5 with).
  * inputs   internal  (V * 3) float, internal order
  *          rank      (V,) int, internal index of caller vertex v;
  *                    a permutation of [0, V)
@@ -12,13 +21,19 @@ __kernel void restore_order(__global const float *internal,
                             __global const int *rank,
                             // outputs
                             __global float *caller,
+                            const int span,
                             const int n_vertices)
 {
-    int v = get_global_id(0);
-    if (v >= n_vertices)
-        return;
-    int r = 3 * rank[v];
-    caller[3 * v] = internal[r];
-    caller[3 * v + 1] = internal[r + 1];
-    caller[3 * v + 2] = internal[r + 2];
+    int first = (int)get_global_id(0) * span;
+    int last = first < n_vertices - span ? first + span : n_vertices;
+    for (int v = first; v < last; ++v) {
+#if CLN_PREFETCH
+        if (v + 32 < n_vertices)
+            __builtin_prefetch(internal + 3 * rank[v + 32]);
+#endif
+        int r = 3 * rank[v];
+        caller[3 * v] = internal[r];
+        caller[3 * v + 1] = internal[r + 1];
+        caller[3 * v + 2] = internal[r + 2];
+    }
 }

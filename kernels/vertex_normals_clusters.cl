@@ -797,7 +797,11 @@ CLN_INLINE void cln_store_magnitude(int n_owned, __local const float4 *points, _
  *                            reads up to 7 past a cluster's end)
  *          entry_offsets     (V + 1,) int, by sequence index
  *          entries           (ushort) t << 2 | k per corner of each owned vertex
- * outputs  normals           (V * 3) float, caller order: every owned vertex
+ *          in_sequence       0: normals by caller id; else by sequence index
+ *                            (restore_order then brings them to caller order:
+ *                            clusters.writes_in_sequence)
+ * outputs  normals           (V * 3) float, caller order (or by sequence
+ *                            index): every owned vertex
  *          magnitudes        (n_clusters,) uint, or NULL (not written): the
  *                            largest |coordinate| of the cluster's owned
  *                            vertices, as cln_magnitude_bits (the range
@@ -807,6 +811,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
                                       __global const int *table_offsets, __global const int *table,
                                       __global const int *triangle_offsets, __global const uint *triangles,
                                       __global const int *entry_offsets, __global const ushort *entries,
+                                      const int in_sequence,
                                       // outputs
                                       __global float *normals, __global uint *magnitudes)
 {
@@ -819,14 +824,14 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
     cln_store_magnitude(n_owned, points, &largest, magnitudes);
 #if CLN_LANES == 8
     /* owned vertices [v8, v8 + 8): eight independent sums in flight, one
-     * float8 normalization, then the stores by caller id */
+     * float8 normalization, then the stores by caller id (or sequence index) */
     int v8 = 8 * l;
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
         float x[8], y[8], z[8], total[8], least[8], squared[8]; /* the last three unused here */
         cln_eight_normals(first, count, entry_offsets, entries, terms, weights, x, y, z, total, least, squared);
         for (int j = 0; j < count; ++j) {
-            int v = table[table_start + v8 + j];
+            int v = in_sequence ? first + j : table[table_start + v8 + j];
             CLN_STORE_ONCE(x[j], normals + 3 * v);
             CLN_STORE_ONCE(y[j], normals + 3 * v + 1);
             CLN_STORE_ONCE(z[j], normals + 3 * v + 2);
@@ -837,7 +842,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
         int i = range.x + l;
         float least; /* unused here */
         float4 sum = cln_cluster_sum(entry_offsets[i], entry_offsets[i + 1], entries, terms, weights, &least);
-        cln_store_unit(sum.x, sum.y, sum.z, table[table_start + l], normals);
+        cln_store_unit(sum.x, sum.y, sum.z, in_sequence ? i : table[table_start + l], normals);
     }
 #endif
     CLN_END_STORES();

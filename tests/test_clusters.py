@@ -425,6 +425,68 @@ def test_layout_built_through_copies_as_on_a_discrete_gpu(reorder, queue, monkey
     assert_matches_reference(copied, vertices, faces, "area")
 
 
+def _shuffled_mesh_with_a_listed_vertex(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A procedural mesh and _fan(600) beside it (its centre is listed), the
+    vertices in a random order."""
+    sphere, sphere_faces = procedural_mesh(3000, seed=seed)
+    fan, fan_faces = _fan(600)
+    vertices = np.vstack([sphere, fan + np.float32(3)]).astype(np.float32)
+    faces = np.vstack([sphere_faces, fan_faces + len(sphere)])
+    shuffle = np.random.default_rng(seed).permutation(len(vertices))
+    return np.ascontiguousarray(vertices[shuffle]), np.argsort(shuffle).astype(np.int32)[faces]
+
+
+@pytest.mark.parametrize("lanes", [8, 1])
+@pytest.mark.parametrize("weighting", WEIGHTINGS)
+def test_normals_written_by_sequence_index_then_restored_keep_their_bits(weighting, lanes, queue, monkeypatch):
+    """A layout that writes_in_sequence (the cluster kernel's rows by
+    sequence index into poisoned scratch, restore_order to caller order,
+    then the listed vertices' rows) gives the bits of the straight writes and
+    of the CSR rows kernel, in both forms and in a pipeline."""
+    monkeypatch.setattr(clusters, "lanes", lambda device: lanes)
+    vertices, faces = _shuffled_mesh_with_a_listed_vertex(seed=4)
+    topology = clnormals.Topology(faces, len(vertices))
+    rows = clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)  # the first call
+    layout = constants_of(topology, queue.context).build_clusters(queue, vertices, weighting)
+    assert layout.n_listed >= 1
+    results = {}
+    for in_sequence in (False, True):
+        layout.writes_in_sequence = in_sequence
+        options = {"weighting": weighting, "method": "clusters", "queue": queue}
+        results[in_sequence] = clnormals.vertex_normals(vertices, topology, **options)
+    assert np.array_equal(results[False], rows)
+    assert np.array_equal(results[True], rows)
+    assert_matches_reference(results[True], vertices, faces, weighting)
+    frames = [vertices * np.float32(1 + 0.1 * i) for i in range(3)]
+    with clnormals.NormalsPipeline(topology, weighting=weighting, queue=queue) as pipeline:
+        piped = list(pipeline.map(frames))
+    for frame, normals in zip(frames, piped, strict=True):
+        assert np.array_equal(normals, clnormals.vertex_normals(frame, topology, weighting=weighting, queue=queue))
+
+
+def test_rows_lines_per_vertex_counts_each_blocks_lines():
+    # 12-byte rows: ids 0-5 on line 0, 6-10 on line 1, 11-15 on line 2
+    assert clusters.rows_lines_per_vertex(np.arange(16), 16) == 3 / 16
+    # blocks of 8: ids 0-7 on lines 0 and 1, ids 8-15 on lines 1 and 2 (each block counts its own)
+    assert clusters.rows_lines_per_vertex(np.arange(16), 8) == 4 / 16
+    assert clusters.rows_lines_per_vertex(np.arange(0, 96, 6), 16) == 1.0  # 72 bytes apart: a line each
+    assert clusters.rows_lines_per_vertex(np.zeros(0, np.int32), 16) == 0.0
+
+
+def test_only_large_scattered_orders_write_in_sequence_and_only_in_the_cpu_form(monkeypatch):
+    group = 384
+    n = group * -(-clusters.IN_SEQUENCE_MIN_VERTICES // group)  # whole blocks, at least the fewest
+    in_file_order = np.arange(n)
+    scattered = np.sort(np.random.default_rng(0).permutation(n).reshape(-1, group), axis=1).ravel()
+    monkeypatch.setattr(clusters, "lanes", lambda device: 8)
+    assert clusters.rows_lines_per_vertex(in_file_order, group) < clusters.IN_SEQUENCE_LINES
+    assert not clusters.writes_in_sequence(None, in_file_order, group)
+    assert clusters.writes_in_sequence(None, scattered, group)
+    assert not clusters.writes_in_sequence(None, scattered[: clusters.IN_SEQUENCE_MIN_VERTICES - 1], group)
+    monkeypatch.setattr(clusters, "lanes", lambda device: 1)
+    assert not clusters.writes_in_sequence(None, scattered, group)
+
+
 def _mesh_with_slivers(seed: int) -> tuple[np.ndarray, np.ndarray]:
     """A noisy sphere with slivers hung on some of its edges (a new vertex a
     hair off each edge's midpoint, or on its first end: zero area), faces

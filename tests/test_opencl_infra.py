@@ -105,8 +105,11 @@ def test_poisoned_output_catches_unwritten_rows(queue, monkeypatch, reorder):
     # fewer work-items than vertices
     monkeypatch.setattr(buffers, "global_size", lambda n, local: (buffers.LOCAL_SIZE,))
     normals = clnormals.vertex_normals(vertices, topology, queue=queue)
-    # only the first LOCAL_SIZE caller rows are written by the last pass
-    assert np.isnan(normals[buffers.LOCAL_SIZE :]).all()
+    if reorder is None:  # only the first LOCAL_SIZE caller rows are written by the last pass
+        assert np.isnan(normals[buffers.LOCAL_SIZE :]).all()
+    else:  # LOCAL_SIZE internal rows computed; restore_order copies them (and NaN elsewhere) to caller rows
+        computed = ~np.isnan(normals).any(axis=1)
+        assert 0 < computed.sum() <= buffers.LOCAL_SIZE
 
 
 def test_pyopencl_ctx_selects_the_device(monkeypatch):

@@ -30,7 +30,7 @@ import pyopencl as cl
 
 from ...topology import Topology
 from ...validate import WEIGHTINGS
-from . import buffers, topology_build
+from . import buffers, row_order, topology_build
 from .programs import kernels
 from .topology_build import exclusive_scan
 
@@ -107,6 +107,9 @@ class ClusterLayout:
     listed* : the vertices no cluster takes, with their faces in caller ids
     listed (host) : (n_listed,) int32, those vertices' caller ids; every
         other vertex is owned by exactly one cluster
+    writes_in_sequence : whether the vertex kernel writes its normals by
+        sequence index and restore_order then brings them to caller order
+        (see writes_in_sequence); else straight by caller id
     """
 
     group: int
@@ -115,6 +118,8 @@ class ClusterLayout:
     buffers: dict[str, cl.Buffer]
     sizes: dict[str, int]  # element counts, for tests and docs/performance.md
     listed: np.ndarray
+    n_vertices: int
+    writes_in_sequence: bool
 
 
 def _build_program(context: cl.Context) -> dict[str, cl.Kernel]:
@@ -257,6 +262,50 @@ def caller_order_within_blocks(keys: np.ndarray, group: int, order: np.ndarray |
     return ids.astype(np.uint64)
 
 
+IN_SEQUENCE_MIN_VERTICES = 1 << 18
+"""The fewest vertices for which writes_in_sequence may hold.  Shuffled
+vertices, the vertex kernel straight against by sequence index and then
+restore_order (kernel times, one process): 0.72 against 0.79 ms on the
+bunny (35k vertices, whose rows stay in cache), 2.60 against 2.63 at 140k,
+7.97 against 7.56 at 0.56M, 36.5 against 33.1 at 2.22M."""
+
+IN_SEQUENCE_LINES = 0.7
+"""The output cache lines per vertex (64-byte lines of 12-byte rows) a
+cluster's owned vertices touch, at and above which writes_in_sequence
+holds.  Measured on the bunny subdivided 2-3x: 0.35 in file order; ~1.0
+shuffled (1.00), shuffled within runs of 4,096 ids (0.97) and sorted by x
+(0.96), where the kernel took 36.4 against 33.1 ms, and 32.4 against 27.2
+(2.22M vertices, straight against by sequence index)."""
+
+
+def rows_lines_per_vertex(callers: np.ndarray, group: int) -> float:
+    """The 64-byte lines of (V, 3) float32 rows that each block of
+    ``group`` consecutive entries of ``callers`` ((V,) int, caller ids in
+    sequence order, increasing within each block, as
+    caller_order_within_blocks leaves them) touches, summed, per vertex."""
+    if len(callers) == 0:
+        return 0.0
+    lines = callers.astype(np.int64) * 12 // 64
+    new_line = np.ones(len(lines), bool)
+    new_line[1:] = lines[1:] != lines[:-1]
+    new_line[::group] = True  # each block starts on a line of its own
+    return float(np.count_nonzero(new_line)) / len(lines)
+
+
+def writes_in_sequence(device: cl.Device, callers: np.ndarray, group: int) -> bool:
+    """Whether a layout with these owned vertices (``callers`` as
+    rows_lines_per_vertex takes them) writes its vertex normals by sequence
+    index, then restores them to caller order.  A caller order whose
+    neighbours lie far apart (shuffled, sorted along an axis) makes each
+    12-byte row a write to its own cache line, and written at random the
+    lines cost more than the second pass's sequential writes and
+    prefetched reads.  Only with the CPU form (measured there; a GPU keeps
+    the straight writes) and only from IN_SEQUENCE_MIN_VERTICES."""
+    if lanes(device) != 8 or len(callers) < IN_SEQUENCE_MIN_VERTICES:
+        return False
+    return rows_lines_per_vertex(callers, group) >= IN_SEQUENCE_LINES
+
+
 def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, group: int) -> ClusterLayout | None:
     """The cluster layout of ``topology`` on ``queue``'s context, its
     clusters cut from the Morton order of ``positions`` ((V, 3) float32,
@@ -353,6 +402,9 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
             "entries": n_entries,
         },
         listed=np.ascontiguousarray(listed_callers, np.int32),
+        n_vertices=n_vertices,
+        # the in-sequence route restores by each caller vertex's sequence index: not for internal ids
+        writes_in_sequence=not topology.is_reordered and writes_in_sequence(context.devices[0], sequence, group),
     )
 
 
@@ -555,33 +607,45 @@ def enqueue_vertex_normals(
     magnitudes: cl.Buffer | None,
     *,
     weighting: str,
+    scratch,
     wait_for=None,
 ) -> list[cl.Event]:
     """Enqueue the cluster kernels: ``positions`` (V * 3) float32 in, caller
     order, to ``normals`` (V * 3) float32, caller order (every row written),
     and ``magnitudes`` ((n_clusters,) uint32, at least 4 bytes; None: not
     written) each cluster's largest |coordinate| of its owned vertices as
-    float bits (``largest_magnitude`` reads them).  Returns the events to
-    wait for."""
+    float bits (``largest_magnitude`` reads them).  ``scratch(name,
+    nbytes)`` gives a kept read-write buffer (Workspace.scratch): the rows
+    by sequence index where ``layout.writes_in_sequence``.  Returns the
+    events to wait for."""
     program = _program(queue.context, weighting)
     b = layout.buffers
     events = list(wait_for or [])
     done = []
     if layout.n_clusters:
+        in_sequence = layout.writes_in_sequence
+        nbytes = 12 * layout.n_vertices
+        rows = scratch("cluster_rows_in_sequence", nbytes) if in_sequence else normals
+        if in_sequence:  # the listed vertices' sequence rows stay unwritten: their rows come after
+            buffers.poison(queue, rows, nbytes)
         size, local = _group_shape(queue.device, layout)
-        done.append(
-            buffers.launch(
-                program["vertex_normals_clusters"],
-                queue,
-                size,
-                positions,
-                *_cluster_arguments(layout),
-                normals,
-                magnitudes,
-                local_size=local,
-                wait_for=events or None,
-            )
+        written = buffers.launch(
+            program["vertex_normals_clusters"],
+            queue,
+            size,
+            positions,
+            *_cluster_arguments(layout),
+            np.int32(in_sequence),
+            rows,
+            magnitudes,
+            local_size=local,
+            wait_for=events or None,
         )
+        if in_sequence:
+            rank = sequence_rank(queue, layout)
+            written = row_order.enqueue_restore(queue, rows, rank, normals, layout.n_vertices, [written])
+            events = [written]  # the listed kernel's rows after the restore's
+        done.append(written)
     if layout.n_listed:
         done.append(
             buffers.launch(
@@ -643,26 +707,38 @@ def _sequence_connected(
     return _made_once(layout, ("sequence_connected",), make)["sequence_connected"]
 
 
-def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_vertices: int, n_rows: int):
-    """What reads corner_normals_clusters' outputs (kinds and m by sequence
-    index) needs, made once per layout: ``{"row_sequence": (3F,) int32, the
-    sequence index of each output row's vertex (the scatter); "rank": (V,)
-    int32, each vertex's sequence index (the loop kernel,
-    corner_kinds_listed); "sequence": (V,) int32, each index's vertex (the
-    crease kernel)}``."""
+def sequence_rank(queue: cl.CommandQueue, layout: ClusterLayout) -> cl.Buffer:
+    """Each vertex's sequence index, (V,) int32 on the device (kernel
+    sequence_rank), made once per layout."""
 
     def make() -> dict[str, cl.Buffer]:
+        n_vertices = layout.n_vertices
         program = _program(queue.context, "area", True, CLN_FAN=0)
         rank = buffers.new_buffer(queue.context, 4 * n_vertices)
         buffers.poison(queue, rank, 4 * n_vertices)
-        ranked = buffers.launch(
-            program["sequence_rank"], queue, n_vertices, layout.buffers["sequence"], rank, np.int32(n_vertices)
-        )
+        arguments = (layout.buffers["sequence"], rank, np.int32(n_vertices))
+        buffers.launch(program["sequence_rank"], queue, n_vertices, *arguments).wait()
+        return {"rank": rank}
+
+    return _made_once(layout, ("rank",), make)["rank"]
+
+
+def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_rows: int):
+    """What reads corner_normals_clusters' outputs (kinds and m by sequence
+    index) needs, made once per layout: ``{"row_sequence": (3F,) int32, the
+    sequence index of each output row's vertex (the scatter); "rank": (V,)
+    int32, each vertex's sequence index (sequence_rank: the loop kernel,
+    corner_kinds_listed); "sequence": (V,) int32, each index's vertex (the
+    crease kernel)}``."""
+    rank = sequence_rank(queue, layout)
+
+    def make() -> dict[str, cl.Buffer]:
+        program = _program(queue.context, "area", True, CLN_FAN=0)
         row_sequence = buffers.new_buffer(queue.context, 4 * n_rows)
         buffers.poison(queue, row_sequence, 4 * n_rows)
         arguments = (row_vertex, rank, row_sequence, np.int32(n_rows))
-        buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments, wait_for=[ranked]).wait()
-        return {"rank": rank, "row_sequence": row_sequence}
+        buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments).wait()
+        return {"row_sequence": row_sequence}
 
     return _made_once(layout, ("row_sequence", "rank", "sequence"), make)
 

@@ -124,7 +124,7 @@ def enqueue_corner_normals(
     else:  # the vertex-normal kernels' terms: smooth corners get vertex_normals' bits
         layout = constants.clusters()
         if layout is not None:  # kinds and m by sequence index
-            maps = clusters.corner_maps(queue, layout, row_vertex, n_vertices, n_rows)
+            maps = clusters.corner_maps(queue, layout, row_vertex, n_rows)
             row_vertex, by_sequence = maps["row_sequence"], (maps["sequence"], maps["rank"])
         stage1 = clusters.enqueue_corner_stage(
             queue,

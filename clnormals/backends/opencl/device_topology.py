@@ -20,7 +20,7 @@ import numpy as np
 import pyopencl as cl
 
 from ...topology import Topology
-from . import buffers, clusters, topology_build
+from . import buffers, clusters, row_order, topology_build
 from .programs import kernels
 
 
@@ -235,8 +235,4 @@ class Workspace:
         if not self.reordered:
             return wait_for
         n = self.topology.n_vertices
-        kernel = kernels(self.context, "restore_order.cl")["restore_order"]
-        event = buffers.launch(
-            kernel, queue, n, internal, self.constants["rank"], output, np.int32(n), wait_for=wait_for
-        )
-        return [event]
+        return [row_order.enqueue_restore(queue, internal, self.constants["rank"], output, n, wait_for)]

@@ -63,6 +63,7 @@ def enqueue_vertex_normals(
             normals,
             workspace.cluster_magnitudes(queue) if check_range else None,
             weighting=weighting,
+            scratch=workspace.scratch,
             wait_for=wait_for,
         )
     internal, packed, wait = workspace.to_internal(queue, positions, wait_for)
