@@ -1,5 +1,6 @@
 """Benchmark: smooth vertex normals (area weighting unless stated) on the
-standard meshes, in the caller's file order and with the vertices shuffled,
+standard meshes, in the caller's file order and with the vertices shuffled
+(as the layout writes them, and straight by caller id for comparison),
 clnormals on OpenCL (the cluster layout that a reused Topology runs on, and
 the older fused and gather kernels) against the numpy reference, trimesh,
 and VTK, Open3D and a warp-lang scatter kernel when installed, and against
@@ -183,9 +184,21 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, rounds: int) -> dict:
     def call(positions, topology, **options):
         return lambda: clnormals.vertex_normals(positions, topology, queue=queue, **options)
 
+    topo_straight = clnormals.Topology(shuffled_faces, n_vertices)
+
+    def straight_rows():
+        """The shuffled mesh with its normals written straight by caller id
+        (the layout's writes_in_sequence turned off once built), to compare
+        with the route the layout chose, in the same run."""
+        layout = constants_of(topo_straight, queue.context).clusters()
+        if layout is not None:
+            layout.writes_in_sequence = False
+        return clnormals.vertex_normals(shuffled_vertices, topo_straight, queue=queue)
+
     cases = {
         BASE: (call(vertices, topo_file), None),
         "clnormals clusters, shuffled mesh": (call(shuffled_vertices, topo_shuffled), None),
+        "clnormals clusters, shuffled, rows by caller id": (straight_rows, None),
         "clnormals fused, caller order": (call(vertices, topo_file, method="fused"), None),
         "clnormals fused, shuffled mesh": (call(shuffled_vertices, topo_shuffled, method="fused"), None),
         "clnormals fused, reorder='rcm'": (call(vertices, topo_rcm, method="fused"), None),
