@@ -412,16 +412,20 @@ CLN_INLINE void cln_guarded_cross8(float8 ax, float8 ay, float8 az, float8 bx, f
     }
 }
 
-/* cln_normalize, 8 lanes */
+/* cln_normalize, 8 lanes.  The rescaling only where a lane needs it: for
+ * the others it multiplies by 1 and recomputes the same d, so the same
+ * bits (~2.5% off the area and angle kernels at 2.22M, paired rounds). */
 CLN_INLINE void cln_normalize8(float8 *sx, float8 *sy, float8 *sz)
 {
     float8 x = *sx, y = *sy, z = *sz;
     float8 d = x * x + y * y + z * z;
-    float8 f = d < 1e-30f ? (float8)(0x1p100f) : (d > 1e30f ? (float8)(0x1p-100f) : (float8)(1.0f));
-    x *= f;
-    y *= f;
-    z *= f;
-    d = x * x + y * y + z * z;
+    if (cln_any8((d < 1e-30f) | (d > 1e30f))) {
+        float8 f = d < 1e-30f ? (float8)(0x1p100f) : (d > 1e30f ? (float8)(0x1p-100f) : (float8)(1.0f));
+        x *= f;
+        y *= f;
+        z *= f;
+        d = x * x + y * y + z * z;
+    }
     float8 r = d > 0.0f ? 1.0f / cln_sqrt8(d) : (float8)(0.0f);
     int8 finite = d <= FLT_MAX;
     *sx = finite ? x * r : (float8)(0.0f);
