@@ -682,26 +682,42 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
     if (count == 8) {
         /* the entries all eight have, stepped side by side (eight
          * independent chains of adds), then each row's rest on its own;
-         * each row's terms still in its order, so the same sums */
+         * each row's terms still in its order, so the same sums.  With
+         * CLN_TERM_LENGTHS (corner normals' stage 1, which keeps eight
+         * least lengths beside the sums) four rows at a time, each four
+         * through the entries they all have: ~5% off that stage at 2.22M,
+         * where eight at a time had gained nothing. */
         __global const int *o = entry_offsets + first;
         int b0 = o[0], b1 = o[1], b2 = o[2], b3 = o[3], b4 = o[4], b5 = o[5], b6 = o[6], b7 = o[7], b8 = o[8];
-        int common = cln_min(cln_min(cln_min(b1 - b0, b2 - b1), cln_min(b3 - b2, b4 - b3)),
-                             cln_min(cln_min(b5 - b4, b6 - b5), cln_min(b7 - b6, b8 - b7)));
+        int common_low = cln_min(cln_min(b1 - b0, b2 - b1), cln_min(b3 - b2, b4 - b3));
+        int common_high = cln_min(cln_min(b5 - b4, b6 - b5), cln_min(b7 - b6, b8 - b7));
         float l0 = FLT_MAX, l1 = FLT_MAX, l2 = FLT_MAX, l3 = FLT_MAX, l4 = FLT_MAX, l5 = FLT_MAX, l6 = FLT_MAX,
               l7 = FLT_MAX;
         s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = (float4)(0.0f);
-        for (int e = 0; e < common; ++e) {
-            cln_add_entry(entries[b0 + e], terms, weights, &s0, &l0);
-            cln_add_entry(entries[b1 + e], terms, weights, &s1, &l1);
-            cln_add_entry(entries[b2 + e], terms, weights, &s2, &l2);
-            cln_add_entry(entries[b3 + e], terms, weights, &s3, &l3);
-            cln_add_entry(entries[b4 + e], terms, weights, &s4, &l4);
-            cln_add_entry(entries[b5 + e], terms, weights, &s5, &l5);
-            cln_add_entry(entries[b6 + e], terms, weights, &s6, &l6);
-            cln_add_entry(entries[b7 + e], terms, weights, &s7, &l7);
+#define CLN_ADD4(e, i, j, k, m)                                                                                        \
+    cln_add_entry(entries[b##i + (e)], terms, weights, &s##i, &l##i);                                                  \
+    cln_add_entry(entries[b##j + (e)], terms, weights, &s##j, &l##j);                                                  \
+    cln_add_entry(entries[b##k + (e)], terms, weights, &s##k, &l##k);                                                  \
+    cln_add_entry(entries[b##m + (e)], terms, weights, &s##m, &l##m)
+#if CLN_TERM_LENGTHS
+        for (int e = 0; e < common_low; ++e) {
+            CLN_ADD4(e, 0, 1, 2, 3);
         }
+        for (int e = 0; e < common_high; ++e) {
+            CLN_ADD4(e, 4, 5, 6, 7);
+        }
+#define CLN_COMMON(j) ((j) < 4 ? common_low : common_high)
+#else
+        int common = cln_min(common_low, common_high);
+        for (int e = 0; e < common; ++e) {
+            CLN_ADD4(e, 0, 1, 2, 3);
+            CLN_ADD4(e, 4, 5, 6, 7);
+        }
+#define CLN_COMMON(j) common
+#endif
+#undef CLN_ADD4
 #define CLN_ROW_REST(j, begin, end)                                                                                    \
-    cln_add_entries((begin) + common, (end), entries, terms, weights, &s##j, &l##j);                                   \
+    cln_add_entries((begin) + CLN_COMMON(j), (end), entries, terms, weights, &s##j, &l##j);                            \
     least[j] = l##j
         CLN_ROW_REST(0, b0, b1);
         CLN_ROW_REST(1, b1, b2);
@@ -712,6 +728,7 @@ CLN_INLINE void cln_eight_normals(int first, int count, __global const int *entr
         CLN_ROW_REST(6, b6, b7);
         CLN_ROW_REST(7, b7, b8);
 #undef CLN_ROW_REST
+#undef CLN_COMMON
     }
     else {
 #define CLN_LANE_SUM(j) \
