@@ -615,10 +615,6 @@ CLN_INLINE int cln_cluster_terms(__global const float *positions, __global const
     return table_start;
 }
 
-/* The raw sum of an owned vertex's terms, entries [begin, end) in order,
- * in x, y, z, and (CLN_TERM_LENGTHS) the sum of their lengths in w, each
- * lane as cln_add_term and cln_add_length take it; with CLN_TERM_LENGTHS
- * also the least length into *least. */
 /* One entry's term added to *sum (and its length's minimum into *lowest),
  * as cln_cluster_sum adds each. */
 CLN_INLINE void cln_add_entry(uint entry, __local const float4 *terms, __local const float *weights, float4 *sum,
@@ -645,6 +641,10 @@ CLN_INLINE void cln_add_entries(int begin, int end, __global const ushort *entri
         cln_add_entry(entries[e], terms, weights, sum, lowest);
 }
 
+/* The raw sum of an owned vertex's terms, entries [begin, end) in order,
+ * in x, y, z, and (CLN_TERM_LENGTHS) the sum of their lengths in w, each
+ * lane as cln_add_term and cln_add_length take it; with CLN_TERM_LENGTHS
+ * also the least length into *least. */
 CLN_INLINE float4 cln_cluster_sum(int begin, int end, __global const ushort *entries, __local const float4 *terms,
                                   __local const float *weights, float *least)
 {
@@ -820,7 +820,7 @@ CLN_INLINE void cln_store_magnitude(int n_owned, __local const float4 *points, _
  *          entries           (ushort) t << 2 | k per corner of each owned vertex
  *          in_sequence       0: normals by caller id; else by sequence index
  *                            (restore_order then brings them to caller order:
- *                            clusters.writes_in_sequence)
+ *                            clusters.in_sequence_pays)
  * outputs  normals           (V * 3) float, caller order (or by sequence
  *                            index): every owned vertex
  *          magnitudes        (n_clusters,) uint, or NULL (not written): the

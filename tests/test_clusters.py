@@ -480,11 +480,11 @@ def test_only_large_scattered_orders_write_in_sequence_and_only_in_the_cpu_form(
     scattered = np.sort(np.random.default_rng(0).permutation(n).reshape(-1, group), axis=1).ravel()
     monkeypatch.setattr(clusters, "lanes", lambda device: 8)
     assert clusters.rows_lines_per_vertex(in_file_order, group) < clusters.IN_SEQUENCE_LINES
-    assert not clusters.writes_in_sequence(None, in_file_order, group)
-    assert clusters.writes_in_sequence(None, scattered, group)
-    assert not clusters.writes_in_sequence(None, scattered[: clusters.IN_SEQUENCE_MIN_VERTICES - 1], group)
+    assert not clusters.in_sequence_pays(None, in_file_order, group)
+    assert clusters.in_sequence_pays(None, scattered, group)
+    assert not clusters.in_sequence_pays(None, scattered[: clusters.IN_SEQUENCE_MIN_VERTICES - 1], group)
     monkeypatch.setattr(clusters, "lanes", lambda device: 1)
-    assert not clusters.writes_in_sequence(None, scattered, group)
+    assert not clusters.in_sequence_pays(None, scattered, group)
 
 
 def _mesh_with_slivers(seed: int) -> tuple[np.ndarray, np.ndarray]:

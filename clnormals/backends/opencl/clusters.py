@@ -109,7 +109,7 @@ class ClusterLayout:
         other vertex is owned by exactly one cluster
     writes_in_sequence : whether the vertex kernel writes its normals by
         sequence index and restore_order then brings them to caller order
-        (see writes_in_sequence); else straight by caller id
+        (in_sequence_pays decides it); else straight by caller id
     """
 
     group: int
@@ -263,7 +263,7 @@ def caller_order_within_blocks(keys: np.ndarray, group: int, order: np.ndarray |
 
 
 IN_SEQUENCE_MIN_VERTICES = 1 << 18
-"""The fewest vertices for which writes_in_sequence may hold.  Shuffled
+"""The fewest vertices for which in_sequence_pays may hold.  Shuffled
 vertices, the vertex kernel straight against by sequence index and then
 restore_order (kernel times, one process): 0.72 against 0.79 ms on the
 bunny (35k vertices, whose rows stay in cache), 2.60 against 2.63 at 140k,
@@ -271,7 +271,7 @@ bunny (35k vertices, whose rows stay in cache), 2.60 against 2.63 at 140k,
 
 IN_SEQUENCE_LINES = 0.7
 """The output cache lines per vertex (64-byte lines of 12-byte rows) a
-cluster's owned vertices touch, at and above which writes_in_sequence
+cluster's owned vertices touch, at and above which in_sequence_pays
 holds.  Measured on the bunny subdivided 2-3x: 0.35 in file order; ~1.0
 shuffled (1.00), shuffled within runs of 4,096 ids (0.97) and sorted by x
 (0.96), where the kernel took 36.4 against 33.1 ms, and 32.4 against 27.2
@@ -292,7 +292,7 @@ def rows_lines_per_vertex(callers: np.ndarray, group: int) -> float:
     return float(np.count_nonzero(new_line)) / len(lines)
 
 
-def writes_in_sequence(device: cl.Device, callers: np.ndarray, group: int) -> bool:
+def in_sequence_pays(device: cl.Device, callers: np.ndarray, group: int) -> bool:
     """Whether a layout with these owned vertices (``callers`` as
     rows_lines_per_vertex takes them) writes its vertex normals by sequence
     index, then restores them to caller order.  A caller order whose
@@ -404,7 +404,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         listed=np.ascontiguousarray(listed_callers, np.int32),
         n_vertices=n_vertices,
         # the in-sequence route restores by each caller vertex's sequence index: not for internal ids
-        writes_in_sequence=not topology.is_reordered and writes_in_sequence(context.devices[0], sequence, group),
+        writes_in_sequence=not topology.is_reordered and in_sequence_pays(context.devices[0], sequence, group),
     )
 
 
@@ -740,7 +740,8 @@ def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Bu
         buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments).wait()
         return {"row_sequence": row_sequence}
 
-    return _made_once(layout, ("row_sequence", "rank", "sequence"), make)
+    row_sequence = _made_once(layout, ("row_sequence",), make)["row_sequence"]
+    return {"row_sequence": row_sequence, "rank": rank, "sequence": layout.buffers["sequence"]}
 
 
 def enqueue_corner_stage(

@@ -1,6 +1,6 @@
 """OpenCL: per-vertex rows from an internal order back to the caller's
 (kernels/restore_order.cl), for a reordered Topology's outputs and for the
-cluster kernels' rows written by sequence index (clusters.writes_in_sequence)."""
+cluster kernels' rows written by sequence index (clusters.in_sequence_pays)."""
 
 from __future__ import annotations
 
