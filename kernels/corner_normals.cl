@@ -295,6 +295,14 @@ CLN_INLINE void cln_crease_vertex(int v, CLN_POSITIONS positions, __global const
                     tz, normals);
 }
 
+/* Whether kinds[i .. i + 8) are all CLN_ONE_NORMAL (0), read as one 8-byte
+ * word, where i is a multiple of 8 and i + 8 <= last (a span's kinds; the
+ * buffer, like every OpenCL buffer, is 8-byte aligned): ~99% of the words
+ * at 30 degrees, which a byte-by-byte scan took ~0.6 ms of this kernel's
+ * ~3.8 to step through at 2.22M. */
+#define CLN_EIGHT_SMOOTH(kinds, i, last)                                                                               \
+    (((i) & 7) == 0 && (i) + 8 <= (last) && *(__global const ulong *)((kinds) + (i)) == 0)
+
 /* Stage 1b: corner_normals_crease -- the corners of the vertices that
  * stage 1 marked CLN_PER_SLOT (cln_crease_vertex), each work-item looking
  * through `span` consecutive kinds: ~1% of vertices need
@@ -334,7 +342,9 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
      * so that their misses overlap: vertex after vertex, each waited on
      * memory at every step (~15% of this kernel at 2.22M) */
     for (int i = first; i < last; ++i)
-        if (kinds[i] == CLN_PER_SLOT) {
+        if (CLN_EIGHT_SMOOTH(kinds, i, last))
+            i += 7;
+        else if (kinds[i] == CLN_PER_SLOT) {
             int v = by_sequence ? sequence[i] : i;
             int begin = csr_offsets[v], degree = cln_min(csr_offsets[v + 1] - begin, CLN_SLOTS);
             for (int s = 0; s < CLN_SLOTS; ++s) {
@@ -347,7 +357,9 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
         }
 #endif
     for (int i = first; i < last; ++i)
-        if (kinds[i] == CLN_PER_SLOT)
+        if (CLN_EIGHT_SMOOTH(kinds, i, last))
+            i += 7;
+        else if (kinds[i] == CLN_PER_SLOT)
             cln_crease_vertex(by_sequence ? sequence[i] : i, positions, slots, CLN_FAN_ARGUMENT(slot_links) csr_offsets,
                               csr_corners, face_order, normals, threshold, n_slots, n_vertices);
 }
@@ -469,6 +481,28 @@ CLN_INLINE bool cln_one_fan(__global const int *links, int c, int degree)
     }
     return reached == degree;
 }
+
+/* listed_one_fan -- whether the corners of each listed vertex form one fan
+ * (cln_one_fan), for corner_normals_loop: it depends on the topology alone,
+ * so it is made once per Topology and context (the walk's chain of
+ * dependent reads took ~1.1 ms of each fan call at 2.22M, ~3,400 walks).
+ * One work-item per listed vertex i (global size may exceed n_listed).
+ * inputs   vertices  (n_listed,) int, internal vertex ids (more than
+ *                    CLN_SLOTS corners each)
+ *          offsets, corners, links: as corner_normals_loop's
+ * outputs  one_fan   (n_listed,) uchar: 1 one fan, else 0
+ */
+__kernel void listed_one_fan(__global const int *vertices, __global const int *offsets, __global const int *corners,
+                             __global const int *links,
+                             // outputs
+                             __global uchar *one_fan, const int n_listed)
+{
+    int i = get_global_id(0);
+    if (i >= n_listed)
+        return;
+    int v = vertices[i], start = offsets[v];
+    one_fan[i] = cln_one_fan(links, corners[start], offsets[v + 1] - start) ? 1 : 0;
+}
 #endif
 
 /* corner_normals_loop -- every corner of the listed vertices, by loops over
@@ -480,6 +514,7 @@ CLN_INLINE bool cln_one_fan(__global const int *links, int c, int degree)
  *          corners     (3F,) int, internal corners f * 3 + k of each vertex
  *          links       (3F,) int, Topology.corner_links (fan only): the
  *                      corner at v across c's out-edge v -> faces[f, k+1], or -1
+ *          one_fan     (n_listed,) uchar, from listed_one_fan (fan only)
  *          face_order  (F,) int, caller face of internal face f (CLN_FACE_ORDER)
  *          vertices    (n_listed,) int, internal vertex ids
  *          kinds       from stage 1 (by vertex, or by sequence index through
@@ -496,6 +531,7 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
                                   __global const int *offsets,
                                   __global const int *corners,
                                   CLN_FAN_PARAMETER(__global const int *links)
+                                  CLN_FAN_PARAMETER(__global const uchar *one_fan)
                                   __global const int *face_order,
                                   __global const int *vertices,
                                   __global const uchar *kinds,
@@ -515,7 +551,7 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
     if (kind == CLN_ONE_NORMAL) /* the cone rule's near vertices: m in every row already */
         return;
 #if CLN_FAN
-    if (kind == CLN_LOOP_NEAR && cln_one_fan(links, corners[start], end - start))
+    if (kind == CLN_LOOP_NEAR && one_fan[i])
         return; /* every corner's fan is all of v's faces: m, as the scatter left it */
 #endif
     float px, py, pz;

@@ -174,7 +174,7 @@ def enqueue_corner_normals(
     )
     n_listed = len(topology.overflow_vertices)
     if n_listed:
-        corner_links = (constants["corner_links"],) if rule == "fan" else ()
+        corner_links = (constants["corner_links"], _listed_one_fan(queue, constants, kernel)) if rule == "fan" else ()
         event = buffers.launch(
             kernel("corner_normals_loop"),
             queue,
@@ -195,6 +195,25 @@ def enqueue_corner_normals(
             wait_for=[event],
         )
     return [event]
+
+
+def _listed_one_fan(queue: cl.CommandQueue, constants, kernel) -> cl.Buffer:
+    """(n_listed,) uint8 on the device: whether the corners of each vertex
+    of ``topology.overflow_vertices`` form one fan (kernel listed_one_fan,
+    from ``kernel(name)``, the fan rule's program), made once per Topology
+    and context."""
+
+    def make() -> cl.Buffer:
+        topology = constants.topology
+        n_listed = len(topology.overflow_vertices)
+        one_fan = buffers.new_buffer(queue.context, max(n_listed, 1))
+        buffers.poison(queue, one_fan, n_listed)
+        arguments = (constants["overflow_vertices"], constants["csr_offsets"], constants["csr_corners"])
+        arguments += (constants["corner_links"], one_fan, np.int32(n_listed))
+        buffers.launch(kernel("listed_one_fan"), queue, n_listed, *arguments).wait()
+        return one_fan
+
+    return constants.derived("listed_one_fan", make)
 
 
 def corner_normals(

@@ -35,6 +35,8 @@ class TopologyConstants:
         self.context = context
         self._buffers: dict[str, cl.Buffer] = {}
         self._lock = threading.Lock()
+        self._derived: dict[str, cl.Buffer] = {}
+        self._derived_lock = threading.Lock()  # not _lock: a make() reads the topology arrays
         self._clusters: clusters.ClusterLayout | None = None
         self._automatic_calls = 0
 
@@ -86,6 +88,18 @@ class TopologyConstants:
                 buffer = buffers.constant(self.context, getattr(self.topology, name))
                 self._buffers[name] = buffer
             return buffer
+
+    def derived(self, name: str, make) -> cl.Buffer:
+        """A read-only buffer computed from the topology arrays alone, by
+        ``make()`` (which waits for its kernels: a caller on another queue
+        may read it next) on the first request; later requests take no lock."""
+        buffer = self._derived.get(name)
+        if buffer is None:
+            with self._derived_lock:
+                buffer = self._derived.get(name)
+                if buffer is None:
+                    buffer = self._derived[name] = make()
+        return buffer
 
     def _build_on_device(self, name: str) -> None:
         build = _DEVICE_BUILDS.get(name)
