@@ -20,7 +20,7 @@
  * form: 1 (GPUs) one triangle and one vertex per work-item at a time, 8
  * (CPUs) eight of each in float8, the table gathered by one work-item,
  * which prefetches the positions of the cluster two ahead, and the vertex
- * normals written with streaming stores (CLN_STORE_ONCE);
+ * normals written by caller id with streaming stores (CLN_STORE_ONCE);
  * optionally CLN_PORTABLE, the CPU form's code: 0 (the default with clang)
  * with clang's vector shuffles and, on x86, its streaming stores and one
  * instruction of inline assembly (cln_any8); 1 (the default elsewhere)
@@ -845,13 +845,21 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
     cln_store_magnitude(n_owned, points, &largest, magnitudes);
 #if CLN_LANES == 8
     /* owned vertices [v8, v8 + 8): eight independent sums in flight, one
-     * float8 normalization, then the stores by caller id (or sequence index) */
+     * float8 normalization, then the stores: by caller id, streaming; by
+     * sequence index, a full eight's 96 bytes as three plain 32-byte stores
+     * (2.22M vertices shuffled: 1.0-1.6 ms faster host to host than the
+     * streaming stores, paired).  In file order only ~27% of the eights
+     * have consecutive caller ids, and plain vector stores for those beside
+     * streaming ones for the rest (on shared lines) took +8 ms. */
     int v8 = 8 * l;
     if (v8 < n_owned) {
         int count = cln_min(8, n_owned - v8), first = range.x + v8;
         float x[8], y[8], z[8], total[8], least[8], squared[8]; /* the last three unused here */
         cln_eight_normals(first, count, entry_offsets, entries, terms, weights, x, y, z, total, least, squared);
-        for (int j = 0; j < count; ++j) {
+        bool whole = in_sequence && count == 8;
+        if (whole)
+            cln_columns_to_xyz8(cln_pack8(x), cln_pack8(y), cln_pack8(z), normals + 3 * first);
+        for (int j = 0; j < count && !whole; ++j) {
             int v = in_sequence ? first + j : table[table_start + v8 + j];
             CLN_STORE_ONCE(x[j], normals + 3 * v);
             CLN_STORE_ONCE(y[j], normals + 3 * v + 1);
