@@ -240,6 +240,69 @@ def test_high_valence_vertices(rule, weighting, queue):
     assert_corners_match_reference(normals, vertices, mesh.faces, 40.0, weighting, rule)
 
 
+def bowtie_beside_a_cone():
+    """A cone (its apex and its base's centre: 40 corners, each one fan)
+    beside a bowtie: two fans of five triangles that share only their centre
+    (10 corners, two fans), in planes 20 degrees apart."""
+    angles = np.concatenate([np.linspace(0.1, np.pi - 0.1, 6), np.linspace(np.pi + 0.1, 2 * np.pi - 0.1, 6)])
+    ring = np.stack([np.cos(angles), np.sin(angles), 0.18 * np.abs(np.sin(angles))], axis=1)
+    bowtie = np.vstack([np.zeros(3), ring])
+    fans = [(0, 1 + i, 2 + i) for i in range(5)] + [(0, 7 + i, 8 + i) for i in range(5)]
+    cone = trimesh.creation.cone(1.0, 1.0, sections=40)
+    vertices = np.vstack([bowtie, cone.vertices + np.array([3.0, 0.0, 0.0])]).astype(np.float32)
+    faces = np.vstack([np.array(fans), cone.faces + len(bowtie)]).astype(np.int32)
+    return vertices, faces
+
+
+def one_fan_by_connectivity(topology: clnormals.Topology, vertex: int) -> bool:
+    """Whether the corners at ``vertex`` form one component of the graph
+    whose edges join each corner c to corner_links[c] (an oracle that walks
+    nothing in order)."""
+    offsets, corners, links = topology.csr_offsets, topology.csr_corners, topology.corner_links
+    own = corners[offsets[vertex] : offsets[vertex + 1]]
+    neighbours = {c: set() for c in own.tolist()}
+    for c in own.tolist():
+        if links[c] >= 0:
+            neighbours[c].add(int(links[c]))
+            neighbours[int(links[c])].add(c)
+    seen, todo = set(), [int(own[0])]
+    while todo:
+        c = todo.pop()
+        if c not in seen:
+            seen.add(c)
+            todo.extend(neighbours[c] - seen)
+    return len(seen) == len(own)
+
+
+def test_one_fan_bits_of_the_listed_vertices_are_made_once_and_right(queue):
+    """The fan rule's loop kernel skips a listed vertex whose faces all lie
+    near m when its corners form one fan, from bits made once per Topology
+    and context (listed_one_fan): they agree with a connectivity oracle (a
+    cone's apex and base centre: one fan; a bowtie's centre: two), a second
+    call makes them again nowhere, and the bowtie's corners take their own
+    fan's normal, 10 degrees from m, as the reference does."""
+    import pyopencl as cl
+
+    from clnormals.backends.opencl.device_topology import constants_of
+
+    vertices, faces = bowtie_beside_a_cone()
+    topology = clnormals.Topology(faces, len(vertices))
+    listed = topology.overflow_vertices
+    assert 0 in listed.tolist() and len(listed) == 3
+    expected = np.array([one_fan_by_connectivity(topology, v) for v in listed.tolist()])
+    assert expected.tolist().count(False) == 1  # the bowtie's centre
+    for _ in range(3):  # the first call builds no cluster layout, the second one does
+        normals = clnormals.corner_normals(vertices, topology, crease_angle=60.0, rule="fan", queue=queue)
+        assert_corners_match_reference(normals, vertices, faces, 60.0, "area", "fan")
+    buffer = constants_of(topology, queue.context).derived("listed_one_fan", lambda: pytest.fail("made again"))
+    bits = np.empty(len(listed), np.uint8)
+    cl.enqueue_copy(queue, bits, buffer)
+    assert np.array_equal(bits != 0, expected) and set(bits.tolist()) <= {0, 1}
+    centre = faces[:10] == 0
+    smooth = clnormals.vertex_normals(vertices, topology, queue=queue)[0]
+    assert np.all(angles_deg(normals[:10][centre], smooth[None, :]) > 9.0)
+
+
 @pytest.mark.parametrize("reorder", [None, "rcm"])
 @pytest.mark.parametrize("weighting", WEIGHTINGS)
 @pytest.mark.parametrize("rule", RULES)
