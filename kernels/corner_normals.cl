@@ -553,6 +553,17 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
 #if CLN_FAN
     if (kind == CLN_LOOP_NEAR && one_fan[i])
         return; /* every corner's fan is all of v's faces: m, as the scatter left it */
+#if CLN_PREFETCH
+    for (int e = start; e < end; ++e) { /* the links the walks below read, one after another */
+        int c = corners[e];
+        __builtin_prefetch(links + c);
+        __builtin_prefetch(links + c - c % 3 + (c + 2) % 3);
+    }
+#endif
+#endif
+#if CLN_PREFETCH
+    for (int e = start; e < end; ++e) /* each corner's face */
+        __builtin_prefetch(faces + corners[e] - corners[e] % 3);
 #endif
     float px, py, pz;
     CLN_LOAD_XYZ(positions, v, px, py, pz);
