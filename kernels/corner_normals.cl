@@ -22,7 +22,8 @@
  * adjacency is packed as 15 = 6 * 5 / 2 bits); CLN_FAN 0 (cone) or 1 (fan)
  * for corner_normals_loop; CLN_FACE_ORDER 1 when
  * internal face f is caller face face_order[f], 0 when they coincide;
- * CLN_PREFETCH 1 on CPUs (corner_normals_scatter prefetches), else 0.
+ * CLN_PREFETCH 1 on CPUs (the scatter, crease and loop kernels prefetch),
+ * else 0.
  */
 #ifndef CLN_PREFETCH
 #error "define CLN_PREFETCH (1: CPU devices, 0: others)"
@@ -553,17 +554,19 @@ __kernel void corner_normals_loop(CLN_POSITIONS positions,
 #if CLN_FAN
     if (kind == CLN_LOOP_NEAR && one_fan[i])
         return; /* every corner's fan is all of v's faces: m, as the scatter left it */
+#endif
 #if CLN_PREFETCH
-    for (int e = start; e < end; ++e) { /* the links the walks below read, one after another */
+    /* each corner's face and (fan rule) the two links its walks read, one
+     * after another: the fan rule's kernel 1.1 -> 0.75 ms at 2.22M, the
+     * cone rule's ~0.1 ms less */
+    for (int e = start; e < end; ++e) {
         int c = corners[e];
+        __builtin_prefetch(faces + c - c % 3);
+#if CLN_FAN
         __builtin_prefetch(links + c);
         __builtin_prefetch(links + c - c % 3 + (c + 2) % 3);
+#endif
     }
-#endif
-#endif
-#if CLN_PREFETCH
-    for (int e = start; e < end; ++e) /* each corner's face */
-        __builtin_prefetch(faces + corners[e] - corners[e] % 3);
 #endif
     float px, py, pz;
     CLN_LOAD_XYZ(positions, v, px, py, pz);
