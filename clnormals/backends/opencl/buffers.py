@@ -166,6 +166,19 @@ def new_buffer(context: cl.Context, nbytes: int) -> cl.Buffer:
     return cl.Buffer(context, cl.mem_flags.READ_WRITE | cl.mem_flags.USE_HOST_PTR, hostbuf=raw[skip : skip + nbytes])
 
 
+def made_once(store: dict[str, cl.Buffer], lock: threading.Lock, name: str, make) -> cl.Buffer:
+    """``store[name]``, made by ``make()`` (a buffer whose kernels it waited
+    for: a caller on another queue may read it next) on the first request,
+    under ``lock``; later requests take no lock."""
+    buffer = store.get(name)
+    if buffer is None:
+        with lock:
+            buffer = store.get(name)
+            if buffer is None:
+                buffer = store[name] = make()
+    return buffer
+
+
 class Spares:
     """Scratch buffers that finished calls hand back, one per (context,
     name), for the next call that needs one as large.

@@ -679,16 +679,9 @@ def largest_magnitude(layout: ClusterLayout, magnitudes: np.ndarray, positions: 
 _made_lock = threading.Lock()
 
 
-def _made_once(layout: ClusterLayout, names: tuple[str, ...], make) -> dict[str, cl.Buffer]:
-    """``layout.buffers[name]`` for each of ``names``, made by ``make()`` (a
-    dict of buffers, its kernels waited for: a caller on another queue may
-    read them next) on the first request, under a lock; later requests
-    take no lock."""
-    if not all(name in layout.buffers for name in names):
-        with _made_lock:
-            if not all(name in layout.buffers for name in names):
-                layout.buffers.update(make())
-    return {name: layout.buffers[name] for name in names}
+def _made_once(layout: ClusterLayout, name: str, make) -> cl.Buffer:
+    """``layout.buffers[name]``, made once by ``make()`` (buffers.made_once)."""
+    return buffers.made_once(layout.buffers, _made_lock, name, make)
 
 
 def _sequence_connected(
@@ -697,30 +690,30 @@ def _sequence_connected(
     """The fan rule's connected bit of each vertex by sequence index, (V,)
     uint8 on the device, made once per layout."""
 
-    def make() -> dict[str, cl.Buffer]:
+    def make() -> cl.Buffer:
         connected = buffers.new_buffer(queue.context, n_vertices)
         buffers.poison(queue, connected, n_vertices)
         arguments = (layout.buffers["sequence"], slot_links, connected, np.int32(n_vertices))
         buffers.launch(program["sequence_connected"], queue, n_vertices, *arguments).wait()
-        return {"sequence_connected": connected}
+        return connected
 
-    return _made_once(layout, ("sequence_connected",), make)["sequence_connected"]
+    return _made_once(layout, "sequence_connected", make)
 
 
 def sequence_rank(queue: cl.CommandQueue, layout: ClusterLayout) -> cl.Buffer:
     """Each vertex's sequence index, (V,) int32 on the device (kernel
     sequence_rank), made once per layout."""
 
-    def make() -> dict[str, cl.Buffer]:
+    def make() -> cl.Buffer:
         n_vertices = layout.n_vertices
         program = _program(queue.context, "area", True, CLN_FAN=0)
         rank = buffers.new_buffer(queue.context, 4 * n_vertices)
         buffers.poison(queue, rank, 4 * n_vertices)
         arguments = (layout.buffers["sequence"], rank, np.int32(n_vertices))
         buffers.launch(program["sequence_rank"], queue, n_vertices, *arguments).wait()
-        return {"rank": rank}
+        return rank
 
-    return _made_once(layout, ("rank",), make)["rank"]
+    return _made_once(layout, "rank", make)
 
 
 def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_rows: int):
@@ -732,15 +725,15 @@ def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Bu
     crease kernel)}``."""
     rank = sequence_rank(queue, layout)
 
-    def make() -> dict[str, cl.Buffer]:
+    def make() -> cl.Buffer:
         program = _program(queue.context, "area", True, CLN_FAN=0)
         row_sequence = buffers.new_buffer(queue.context, 4 * n_rows)
         buffers.poison(queue, row_sequence, 4 * n_rows)
         arguments = (row_vertex, rank, row_sequence, np.int32(n_rows))
         buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments).wait()
-        return {"row_sequence": row_sequence}
+        return row_sequence
 
-    row_sequence = _made_once(layout, ("row_sequence",), make)["row_sequence"]
+    row_sequence = _made_once(layout, "row_sequence", make)
     return {"row_sequence": row_sequence, "rank": rank, "sequence": layout.buffers["sequence"]}
 
 

@@ -174,7 +174,7 @@ def enqueue_corner_normals(
     )
     n_listed = len(topology.overflow_vertices)
     if n_listed:
-        corner_links = (constants["corner_links"], _listed_one_fan(queue, constants, kernel)) if rule == "fan" else ()
+        fan_arrays = (constants["corner_links"], _listed_one_fan(queue, constants, kernel)) if rule == "fan" else ()
         event = buffers.launch(
             kernel("corner_normals_loop"),
             queue,
@@ -183,7 +183,7 @@ def enqueue_corner_normals(
             constants["internal_faces"],
             constants["csr_offsets"],
             constants["csr_corners"],
-            *corner_links,
+            *fan_arrays,  # the fan rule's edge adjacency and one-fan bits
             constants["face_order"],
             constants["overflow_vertices"],
             kinds,

@@ -93,13 +93,7 @@ class TopologyConstants:
         """A read-only buffer computed from the topology arrays alone, by
         ``make()`` (which waits for its kernels: a caller on another queue
         may read it next) on the first request; later requests take no lock."""
-        buffer = self._derived.get(name)
-        if buffer is None:
-            with self._derived_lock:
-                buffer = self._derived.get(name)
-                if buffer is None:
-                    buffer = self._derived[name] = make()
-        return buffer
+        return buffers.made_once(self._derived, self._derived_lock, name, make)
 
     def _build_on_device(self, name: str) -> None:
         build = _DEVICE_BUILDS.get(name)
