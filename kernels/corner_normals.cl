@@ -365,17 +365,32 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
                               csr_corners, face_order, normals, threshold, n_slots, n_vertices);
 }
 
+/* corner_normals_scatter's stores on a CPU (CLN_PREFETCH) with clang on
+ * x86: streaming, so that a core does not first read each output line it
+ * overwrites (2.22M vertices on an Intel Xeon: ~3 ms of ~37 faster, paired;
+ * the AMD EPYC host of the earlier sessions measured ~1 ms).  They are
+ * weakly ordered: each work-item ends with an sfence, which makes them
+ * visible before corner_normals_crease overwrites some of the rows. */
+#if CLN_PREFETCH && defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+#define CLN_STREAM_ROWS 1
+#define CLN_STORE_ROW4(value, pointer) __builtin_nontemporal_store((value), (pointer))
+#else
+#define CLN_STREAM_ROWS 0
+#define CLN_STORE_ROW4(value, pointer) (*(pointer) = (value))
+#endif
+
 /* Stage 2: corner_normals_scatter -- stage 1's m to every corner, in
  * output order (sequential stores).  It runs before corner_normals_crease
  * and corner_normals_loop, which overwrite the rows of the vertices whose
  * corners do not all take m (so no row needs a test here).
- * One work-item per four output rows 4i .. 4i + 3 (row r = f * 3 + k is
- * corner k of caller face f; global size may exceed n_rows / 4): their 48
- * bytes as three float4 stores (row by row, three scalar stores each, the
- * kernel took ~1.3x as long here; streaming stores gained nothing more),
- * and the last n_rows % 4 rows one by one.
+ * One work-item per 4 * quads output rows from 4 * quads * id (quads 1 on
+ * a GPU, 1,024 on a CPU: corner_normals.scatter_quads; global size may
+ * exceed n_rows / (4 * quads)): each four rows' 48 bytes as three float4
+ * stores (row by row, three scalar stores each, the kernel took ~1.3x as
+ * long here), and the last n_rows % 4 rows one by one.
  * inputs   row_vertex      (3F,) int, the vertex of corner r's m
  *          vertex_normals  (V * 3) float, from stage 1
+ *          quads           rows / 4 per work-item, >= 1
  * outputs  normals         (3F * 3) float, every row; 16-byte aligned (as
  *                          every OpenCL buffer is, and buffers.HostOutput
  *                          wraps only aligned arrays)
@@ -384,11 +399,13 @@ __kernel void corner_normals_scatter(__global const int *row_vertex,
                                      __global const float *vertex_normals,
                                      // outputs
                                      __global float *normals,
-                                     const int n_rows)
+                                     const int n_rows,
+                                     const int quads)
 {
-    int r = 4 * get_global_id(0);
     const __global float *m = vertex_normals;
-    if (r + 4 <= n_rows) {
+    int r = 4 * quads * (int)get_global_id(0);
+    int end = r < n_rows - 4 * quads ? r + 4 * quads : n_rows;
+    for (; r + 4 <= end; r += 4) {
 #if CLN_PREFETCH
         /* the stage-1 rows of the corners 512 rows ahead: a CPU's gathers
          * by vertex otherwise wait on memory one by one */
@@ -401,17 +418,19 @@ __kernel void corner_normals_scatter(__global const int *row_vertex,
 #endif
         int a = 3 * row_vertex[r], b = 3 * row_vertex[r + 1], c = 3 * row_vertex[r + 2], d = 3 * row_vertex[r + 3];
         __global float4 *out = (__global float4 *)(normals + 3 * r);
-        out[0] = (float4)(m[a], m[a + 1], m[a + 2], m[b]);
-        out[1] = (float4)(m[b + 1], m[b + 2], m[c], m[c + 1]);
-        out[2] = (float4)(m[c + 2], m[d], m[d + 1], m[d + 2]);
+        CLN_STORE_ROW4((float4)(m[a], m[a + 1], m[a + 2], m[b]), out);
+        CLN_STORE_ROW4((float4)(m[b + 1], m[b + 2], m[c], m[c + 1]), out + 1);
+        CLN_STORE_ROW4((float4)(m[c + 2], m[d], m[d + 1], m[d + 2]), out + 2);
     }
-    else
-        for (; r < n_rows; ++r) {
-            int v = 3 * row_vertex[r];
-            normals[3 * r] = m[v];
-            normals[3 * r + 1] = m[v + 1];
-            normals[3 * r + 2] = m[v + 2];
-        }
+    for (; r < end; ++r) {
+        int v = 3 * row_vertex[r];
+        normals[3 * r] = m[v];
+        normals[3 * r + 1] = m[v + 1];
+        normals[3 * r + 2] = m[v + 2];
+    }
+#if CLN_STREAM_ROWS
+    __builtin_ia32_sfence();
+#endif
 }
 
 /* ---- vertices with more than CLN_SLOTS corners: loops over the CSR ---- */

@@ -70,9 +70,13 @@
  * CLN_END_STORES(), reached by every work-item (it holds a barrier): once
  * the group's stores are done, one sfence makes them visible before the
  * kernel completes.  (Corner normals' stage 1 and scatter measured no
- * faster with them once drained.) */
+ * faster with them once drained.)  A float is stored as its bits, a uint:
+ * x86 has a streaming store of a 32-bit integer (movnti, SSE2) on every
+ * CPU, but of a scalar float only with AMD's SSE4a (movntss), and LLVM 14
+ * emits a plain store for a float where that is missing (an Intel Xeon:
+ * 2.22M vertices 3.7 ms faster with the uint; docs/performance.md). */
 #if CLN_LANES == 8 && CLN_X86
-#define CLN_STORE_ONCE(value, pointer) __builtin_nontemporal_store((value), (pointer))
+#define CLN_STORE_ONCE(value, pointer) __builtin_nontemporal_store(as_uint(value), (__global uint *)(pointer))
 #define CLN_END_STORES()                                                                                               \
     do {                                                                                                               \
         barrier(CLK_GLOBAL_MEM_FENCE);                                                                                 \

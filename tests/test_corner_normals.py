@@ -375,6 +375,32 @@ def test_every_crease_vertex_is_written_whatever_the_span(rule, reorder, queue, 
 
 
 @pytest.mark.parametrize("rule", RULES)
+def test_every_row_is_scattered_whatever_the_rows_per_work_item(rule, queue, monkeypatch):
+    """corner_normals_scatter writes 4 * SCATTER_QUADS_CPU rows a work-item
+    on a CPU, with streaming stores: counts that leave the last work-item
+    short, and with a tail of rows not a multiple of four, write every row
+    (the output poisoned first), with the bits of four rows a work-item."""
+    from clnormals.backends.opencl import buffers
+    from clnormals.backends.opencl import corner_normals as opencl_corner_normals
+
+    monkeypatch.setattr(buffers, "POISON", True)
+    vertices, faces = procedural_mesh(3001, seed=12)
+    n_rows = 3 * len(faces)
+    if n_rows % 4 == 0:  # a tail of one to three rows past the last four
+        faces = faces[:-1]
+        n_rows -= 3
+    results = []
+    for quads in (1, 7, 1024):
+        monkeypatch.setattr(opencl_corner_normals, "SCATTER_QUADS_CPU", quads)
+        assert quads == 1 or n_rows % (4 * quads) != 0
+        normals = opencl_corners(vertices, faces, 20.0, "area", rule, None, queue)
+        assert np.isfinite(normals).all()
+        assert_corners_match_reference(normals, vertices, faces, 20.0, "area", rule)
+        results.append(normals)
+    assert all(np.array_equal(results[0], r) for r in results[1:])
+
+
+@pytest.mark.parametrize("rule", RULES)
 def test_face_order_independence(rule, queue):
     vertices, faces = procedural_mesh(3000, seed=11)
     order = np.random.default_rng(2).permutation(len(faces))

@@ -54,6 +54,18 @@ CREASE_SPAN_CPU = 64
 6-8 ms at 2.22M vertices here, mostly returning at once."""
 
 
+SCATTER_QUADS_CPU = 1024
+"""Groups of four output rows each work-item of corner_normals_scatter
+writes on a CPU (1 elsewhere): its streaming stores end with one sfence a
+work-item, which at 64 groups (256 rows) a work-item cost more than the
+stores saved (2.22M vertices, an Intel Xeon: +0.6 ms against -3.2 at 1,024)."""
+
+
+def scatter_quads(device: cl.Device) -> int:
+    """corner_normals_scatter's groups of four rows per work-item on ``device``."""
+    return SCATTER_QUADS_CPU if buffers.is_cpu(device) else 1
+
+
 def crease_span(device: cl.Device) -> int:
     """corner_normals_crease's vertices per work-item on ``device``."""
     return CREASE_SPAN_CPU if buffers.is_cpu(device) else 1
@@ -141,14 +153,16 @@ def enqueue_corner_normals(
             wait_for=wait,
         )
     # m to every row, then the rows of the other vertices overwritten
+    quads = scatter_quads(queue.device)
     scattered = buffers.launch(
         kernel("corner_normals_scatter"),
         queue,
-        -(-n_rows // 4),  # four rows a work-item
+        -(-n_rows // (4 * quads)),
         row_vertex,
         vertex_normals,
         normals,
         np.int32(n_rows),
+        np.int32(quads),
         wait_for=[stage1],
     )
     span = crease_span(queue.device)
