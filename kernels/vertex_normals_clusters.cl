@@ -74,7 +74,9 @@
  * x86 has a streaming store of a 32-bit integer (movnti, SSE2) on every
  * CPU, but of a scalar float only with AMD's SSE4a (movntss), and LLVM 14
  * emits a plain store for a float where that is missing (an Intel Xeon:
- * 2.22M vertices 3.7 ms faster with the uint; docs/performance.md). */
+ * 2.22M vertices 3.7 ms faster with the uint; docs/performance.md).  The
+ * kernel's `streaming` argument turns them on: on a small mesh, whose rows
+ * stay in cache, plain stores were faster (clusters.STREAMING_MIN_VERTICES). */
 #if CLN_LANES == 8 && CLN_X86
 #define CLN_STORE_ONCE(value, pointer) __builtin_nontemporal_store(as_uint(value), (__global uint *)(pointer))
 #define CLN_END_STORES()                                                                                               \
@@ -825,6 +827,9 @@ CLN_INLINE void cln_store_magnitude(int n_owned, __local const float4 *points, _
  *          in_sequence       0: normals by caller id; else by sequence index
  *                            (restore_order then brings them to caller order:
  *                            clusters.in_sequence_pays)
+ *          streaming         nonzero: the rows by caller id (and the partial
+ *                            eights by sequence index) as streaming stores
+ *                            where the form has them (CLN_STORE_ONCE)
  * outputs  normals           (V * 3) float, caller order (or by sequence
  *                            index): every owned vertex
  *          magnitudes        (n_clusters,) uint, or NULL (not written): the
@@ -836,7 +841,7 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
                                       __global const int *table_offsets, __global const int *table,
                                       __global const int *triangle_offsets, __global const uint *triangles,
                                       __global const int *entry_offsets, __global const ushort *entries,
-                                      const int in_sequence,
+                                      const int in_sequence, const int streaming,
                                       // outputs
                                       __global float *normals, __global uint *magnitudes)
 {
@@ -865,9 +870,15 @@ __kernel void vertex_normals_clusters(__global const float *positions, __global 
             cln_columns_to_xyz8(cln_pack8(x), cln_pack8(y), cln_pack8(z), normals + 3 * first);
         for (int j = 0; j < count && !whole; ++j) {
             int v = in_sequence ? first + j : table[table_start + v8 + j];
-            CLN_STORE_ONCE(x[j], normals + 3 * v);
-            CLN_STORE_ONCE(y[j], normals + 3 * v + 1);
-            CLN_STORE_ONCE(z[j], normals + 3 * v + 2);
+            if (streaming) {
+                CLN_STORE_ONCE(x[j], normals + 3 * v);
+                CLN_STORE_ONCE(y[j], normals + 3 * v + 1);
+                CLN_STORE_ONCE(z[j], normals + 3 * v + 2);
+            } else {
+                normals[3 * v] = x[j];
+                normals[3 * v + 1] = y[j];
+                normals[3 * v + 2] = z[j];
+            }
         }
     }
 #else

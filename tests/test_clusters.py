@@ -442,7 +442,8 @@ def test_normals_written_by_sequence_index_then_restored_keep_their_bits(weighti
     """A layout that writes_in_sequence (the cluster kernel's rows by
     sequence index into poisoned scratch, restore_order to caller order,
     then the listed vertices' rows) gives the bits of the straight writes and
-    of the CSR rows kernel, in both forms and in a pipeline."""
+    of the CSR rows kernel, in both forms and in a pipeline, with the rows
+    written as streaming stores (streams_rows) or as plain ones."""
     monkeypatch.setattr(clusters, "lanes", lambda device: lanes)
     vertices, faces = _shuffled_mesh_with_a_listed_vertex(seed=4)
     topology = clnormals.Topology(faces, len(vertices))
@@ -451,12 +452,13 @@ def test_normals_written_by_sequence_index_then_restored_keep_their_bits(weighti
     assert layout.n_listed >= 1
     results = {}
     for in_sequence in (False, True):
-        layout.writes_in_sequence = in_sequence
-        options = {"weighting": weighting, "method": "clusters", "queue": queue}
-        results[in_sequence] = clnormals.vertex_normals(vertices, topology, **options)
-    assert np.array_equal(results[False], rows)
-    assert np.array_equal(results[True], rows)
-    assert_matches_reference(results[True], vertices, faces, weighting)
+        for streaming in (False, True):
+            layout.writes_in_sequence, layout.streams_rows = in_sequence, streaming
+            options = {"weighting": weighting, "method": "clusters", "queue": queue}
+            results[in_sequence, streaming] = clnormals.vertex_normals(vertices, topology, **options)
+    for result in results.values():
+        assert np.array_equal(result, rows)
+    assert_matches_reference(results[True, True], vertices, faces, weighting)
     frames = [vertices * np.float32(1 + 0.1 * i) for i in range(3)]
     with clnormals.NormalsPipeline(topology, weighting=weighting, queue=queue) as pipeline:
         piped = list(pipeline.map(frames))

@@ -110,6 +110,9 @@ class ClusterLayout:
     writes_in_sequence : whether the vertex kernel writes its normals by
         sequence index and restore_order then brings them to caller order
         (in_sequence_pays decides it); else straight by caller id
+    streams_rows : whether the vertex kernel writes its rows by caller id
+        with streaming stores where its form has them (from
+        STREAMING_MIN_VERTICES vertices)
     """
 
     group: int
@@ -120,6 +123,7 @@ class ClusterLayout:
     listed: np.ndarray
     n_vertices: int
     writes_in_sequence: bool
+    streams_rows: bool
 
 
 def _build_program(context: cl.Context) -> dict[str, cl.Kernel]:
@@ -269,6 +273,14 @@ restore_order (kernel times, one process): 0.72 against 0.79 ms on the
 bunny (35k vertices, whose rows stay in cache), 2.60 against 2.63 at 140k,
 7.97 against 7.56 at 0.56M, 36.5 against 33.1 at 2.22M."""
 
+STREAMING_MIN_VERTICES = 1 << 18
+"""The fewest vertices for which the vertex kernel's rows go out as
+streaming stores (on an x86 CPU; elsewhere they are plain either way).
+Host to host, the streaming stores against plain ones, paired in one
+process (an Intel Xeon, 2026-12-18): +0.07 ms of 0.53 on the bunny (35k
+vertices, whose 0.4 MB of rows stay in cache, for the caller to read too),
+-0.14 of 5.1 at 0.56M, -2.8 of 23.4 at 2.22M."""
+
 IN_SEQUENCE_LINES = 0.7
 """The output cache lines per vertex (64-byte lines of 12-byte rows) a
 cluster's owned vertices touch, at and above which in_sequence_pays
@@ -405,6 +417,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         n_vertices=n_vertices,
         # the in-sequence route restores by each caller vertex's sequence index: not for internal ids
         writes_in_sequence=not topology.is_reordered and in_sequence_pays(context.devices[0], sequence, group),
+        streams_rows=n_vertices >= STREAMING_MIN_VERTICES,
     )
 
 
@@ -636,6 +649,7 @@ def enqueue_vertex_normals(
             positions,
             *_cluster_arguments(layout),
             np.int32(in_sequence),
+            np.int32(layout.streams_rows),
             rows,
             magnitudes,
             local_size=local,
