@@ -69,8 +69,9 @@
  * Streaming stores are weakly ordered, so the kernel ends with
  * CLN_END_STORES(), reached by every work-item (it holds a barrier): once
  * the group's stores are done, one sfence makes them visible before the
- * kernel completes.  (Corner normals' stage 1 and scatter measured no
- * faster with them once drained.)  A float is stored as its bits, a uint:
+ * kernel completes.  (Corner normals' stage 1, whose rows the scatter
+ * reads next, measured slower with them; the scatter uses its own,
+ * corner_normals.cl.)  A float is stored as its bits, a uint:
  * x86 has a streaming store of a 32-bit integer (movnti, SSE2) on every
  * CPU, but of a scalar float only with AMD's SSE4a (movntss), and LLVM 14
  * emits a plain store for a float where that is missing (an Intel Xeon:
