@@ -154,15 +154,20 @@ def enqueue_corner_normals(
         )
     # m to every row, then the rows of the other vertices overwritten
     quads = scatter_quads(queue.device)
+    items = -(-n_rows // (4 * quads))
+    # with many rows a work-item, one work-item a group: in groups of 64 the
+    # bunny's 51 work-items were one group, on one of PoCL's threads (0.20 ms
+    # of 2.5 slower, paired)
     scattered = buffers.launch(
         kernel("corner_normals_scatter"),
         queue,
-        -(-n_rows // (4 * quads)),
+        (max(items, 1),) if quads > 1 else items,
         row_vertex,
         vertex_normals,
         normals,
         np.int32(n_rows),
         np.int32(quads),
+        local_size=(1,) if quads > 1 else None,
         wait_for=[stage1],
     )
     span = crease_span(queue.device)
