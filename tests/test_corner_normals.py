@@ -401,6 +401,31 @@ def test_every_row_is_scattered_whatever_the_rows_per_work_item(rule, queue, mon
 
 
 @pytest.mark.parametrize("rule", RULES)
+def test_the_gpu_form_of_the_corner_kernels_gives_the_cpu_forms_bits(rule, queue, monkeypatch):
+    """With the device taken for a GPU (no prefetch, plain stores, four
+    rows and one crease vertex a work-item, the cluster kernels' form of one
+    lane), corner normals on PoCL give the CPU form's bits and the
+    reference's normals, at a Topology's first call (stage 1 from its CSR)
+    and its second (from the cluster layout): the GPU form of
+    corner_normals.cl built and run."""
+    from clnormals.backends.opencl import buffers
+
+    vertices, faces = procedural_mesh(3001, seed=12)
+
+    def first_and_second_calls():
+        topology = clnormals.Topology(faces, len(vertices))
+        options = {"crease_angle": 20.0, "weighting": "angle", "rule": rule, "queue": queue}
+        return [clnormals.corner_normals(vertices, topology, **options) for _ in range(2)]
+
+    cpu_form = first_and_second_calls()
+    monkeypatch.setattr(buffers, "is_cpu", lambda device: False)
+    gpu_form = first_and_second_calls()
+    for gpu, cpu in zip(gpu_form, cpu_form, strict=True):
+        assert_corners_match_reference(gpu, vertices, faces, 20.0, "angle", rule)
+        assert np.array_equal(gpu, cpu)
+
+
+@pytest.mark.parametrize("rule", RULES)
 def test_face_order_independence(rule, queue):
     vertices, faces = procedural_mesh(3000, seed=11)
     order = np.random.default_rng(2).permutation(len(faces))
