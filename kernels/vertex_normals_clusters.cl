@@ -813,12 +813,15 @@ CLN_INLINE void cln_store_magnitude(int n_owned, __local const float4 *points, _
  * (local size: CLN_LANES 1, >= the largest cluster's owned count, the
  * group size the layout was cut to; CLN_LANES 8, >= CLN_TRIANGLES / 8 and
  * >= an eighth of that count: clusters._group_shape).
- * inputs   positions         (V * 3) float, caller order, packed
+ * inputs   positions         (V * 3) float, caller order, packed (or in
+ *                            sequence order, with in_sequence)
  *          ranges            (n_clusters,) int2, [start, end) of the owned
  *                            vertices in the sequence
  *          table_offsets     (n_clusters + 1,) int
- *          table             caller vertex ids: a cluster's owned vertices,
- *                            then its halo (<= CLN_TABLE per cluster)
+ *          table             caller vertex ids (or, with in_sequence, their
+ *                            sequence indices: clusters.sequence_table): a
+ *                            cluster's owned vertices, then its halo
+ *                            (<= CLN_TABLE per cluster)
  *          triangle_offsets  (n_clusters + 1,) int (<= CLN_TRIANGLES each)
  *          triangles         (uint) three 10-bit local corner ids, and 8
  *                            more past the last cluster's (CLN_LANES 8
@@ -827,7 +830,8 @@ CLN_INLINE void cln_store_magnitude(int n_owned, __local const float4 *points, _
  *          entries           (ushort) t << 2 | k per corner of each owned vertex
  *          in_sequence       0: normals by caller id; else by sequence index
  *                            (restore_order then brings them to caller order:
- *                            clusters.in_sequence_pays)
+ *                            clusters.in_sequence_pays), and positions and
+ *                            table as above
  *          streaming         nonzero: the rows by caller id (and the partial
  *                            eights by sequence index) as streaming stores
  *                            where the form has them (CLN_STORE_ONCE)
@@ -1304,7 +1308,7 @@ __kernel void sequence_rank(__global const int *sequence,
 
 /* rows_in_sequence -- the sequence index of each output row's vertex, for
  * corner_normals_scatter after corner_normals_clusters (which leaves m by
- * sequence index).
+ * sequence index); also of each table entry's (clusters.sequence_table).
  * One work-item per output row (global size may exceed n_rows).
  * inputs   row_vertex    (3F,) int, internal vertex of row r
  *          rank          (V,) int, from sequence_rank

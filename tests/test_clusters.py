@@ -922,20 +922,26 @@ def test_positions_checked_on_the_device_keep_the_bits_of_the_host_check(
     assert len(calls) == 1
 
 
+@pytest.mark.parametrize("in_sequence", [False, True])
 @pytest.mark.parametrize("lanes", [8, 1])
 @pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
 @pytest.mark.parametrize("where", ["face vertex", "vertex of no face", "listed vertex"])
 @pytest.mark.parametrize("operation", sorted(CHECKED_CALLS))
-def test_a_non_finite_position_is_caught_after_the_kernel(operation, where, value, lanes, queue, monkeypatch):
+def test_a_non_finite_position_is_caught_after_the_kernel(
+    operation, where, value, lanes, in_sequence, queue, monkeypatch
+):
     """A value the cluster kernel reads (an owned vertex, with faces or
     none) or the host reads (a listed vertex, owned by no cluster) that is
     not finite fails the device's check: the host's check then raises its
-    usual error, naming the row (``out`` is written by then)."""
+    usual error, naming the row (``out`` is written by then).  Also where
+    the vertex kernel reads the positions brought to sequence order first
+    (writes_in_sequence)."""
     public, host_checked = CHECKED_CALLS[operation]
     _check_on_the_device(monkeypatch, lanes)
     vertices, faces = _fan_with_an_isolated_vertex()
     topology = _layout_built(queue, vertices, faces)
     layout = constants_of(topology, queue.context).clusters()
+    layout.writes_in_sequence = in_sequence
     row = {"face vertex": 7, "vertex of no face": len(vertices) - 1, "listed vertex": 0}[where]
     assert (row in layout.listed) == (where == "listed vertex")
     frame = vertices.copy()

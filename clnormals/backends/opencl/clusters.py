@@ -107,9 +107,11 @@ class ClusterLayout:
     listed* : the vertices no cluster takes, with their faces in caller ids
     listed (host) : (n_listed,) int32, those vertices' caller ids; every
         other vertex is owned by exactly one cluster
-    writes_in_sequence : whether the vertex kernel writes its normals by
-        sequence index and restore_order then brings them to caller order
-        (in_sequence_pays decides it); else straight by caller id
+    writes_in_sequence : whether the vertex kernel reads the positions
+        brought to sequence order (row_order.enqueue_to_sequence, with
+        sequence_table) and writes its normals by sequence index, which
+        restore_order then brings to caller order (in_sequence_pays decides
+        it); else it reads and writes by caller id
     streams_rows : whether the vertex kernel writes its rows by caller id
         with streaming stores where its form has them (from
         STREAMING_MIN_VERTICES vertices)
@@ -582,10 +584,13 @@ def rows_kernel(context: cl.Context, weighting: str, packed_positions: bool) -> 
     return _program(context, weighting, packed_positions)["vertex_normals_rows"]
 
 
+CLUSTER_ARGUMENTS = ("ranges", "table_offsets", "table", "triangle_offsets", "triangles", "entry_offsets", "entries")
+"""The layout's buffers in the order the cluster kernels take them."""
+
+
 def _cluster_arguments(layout: ClusterLayout) -> tuple[cl.Buffer, ...]:
     """The layout's buffers in the order the cluster kernels take them."""
-    names = ("ranges", "table_offsets", "table", "triangle_offsets", "triangles", "entry_offsets", "entries")
-    return tuple(layout.buffers[name] for name in names)
+    return tuple(layout.buffers[name] for name in CLUSTER_ARGUMENTS)
 
 
 def _group_shape(device: cl.Device, layout: ClusterLayout) -> tuple[tuple[int], tuple[int]]:
@@ -628,9 +633,9 @@ def enqueue_vertex_normals(
     and ``magnitudes`` ((n_clusters,) uint32, at least 4 bytes; None: not
     written) each cluster's largest |coordinate| of its owned vertices as
     float bits (``largest_magnitude`` reads them).  ``scratch(name,
-    nbytes)`` gives a kept read-write buffer (Workspace.scratch): the rows
-    by sequence index where ``layout.writes_in_sequence``.  Returns the
-    events to wait for."""
+    nbytes)`` gives a kept read-write buffer (Workspace.scratch): the
+    positions and the rows by sequence index where
+    ``layout.writes_in_sequence``.  Returns the events to wait for."""
     program = _program(queue.context, weighting)
     b = layout.buffers
     events = list(wait_for or [])
@@ -642,18 +647,29 @@ def enqueue_vertex_normals(
         if in_sequence:  # the listed vertices' sequence rows stay unwritten: their rows come after
             buffers.poison(queue, rows, nbytes)
         size, local = _group_shape(queue.device, layout)
+        points, arguments, before = positions, _cluster_arguments(layout), events
+        if in_sequence:
+            # the positions first brought to sequence order too, where the
+            # kernel reads them by the table's sequence indices: one
+            # prefetched pass over the scattered rows instead of the
+            # kernel's own gather of them (2.22M shuffled: ~3-4 ms faster)
+            points = scratch("cluster_positions_in_sequence", nbytes)
+            buffers.poison(queue, points, nbytes)
+            sequence = b["sequence"]
+            before = [row_order.enqueue_to_sequence(queue, positions, sequence, points, layout.n_vertices, events)]
+            arguments = tuple(sequence_table(queue, layout) if n == "table" else b[n] for n in CLUSTER_ARGUMENTS)
         written = buffers.launch(
             program["vertex_normals_clusters"],
             queue,
             size,
-            positions,
-            *_cluster_arguments(layout),
+            points,
+            *arguments,
             np.int32(in_sequence),
             np.int32(layout.streams_rows),
             rows,
             magnitudes,
             local_size=local,
-            wait_for=events or None,
+            wait_for=before or None,
         )
         if in_sequence:
             rank = sequence_rank(queue, layout)
@@ -728,6 +744,25 @@ def sequence_rank(queue: cl.CommandQueue, layout: ClusterLayout) -> cl.Buffer:
         return rank
 
     return _made_once(layout, "rank", make)
+
+
+def sequence_table(queue: cl.CommandQueue, layout: ClusterLayout) -> cl.Buffer:
+    """The layout's table by sequence index: each entry's vertex as its
+    sequence index (rank[table]), int32 on the device, made once per layout,
+    for the in-sequence route's vertex kernel, which reads the positions
+    brought to sequence order (kernel rows_in_sequence)."""
+    rank = sequence_rank(queue, layout)
+
+    def make() -> cl.Buffer:
+        program = _program(queue.context, "area", True, CLN_FAN=0)
+        n_entries = layout.sizes["table"]
+        table = buffers.new_buffer(queue.context, 4 * n_entries)
+        buffers.poison(queue, table, 4 * n_entries)
+        arguments = (layout.buffers["table"], rank, table, np.int32(n_entries))
+        buffers.launch(program["rows_in_sequence"], queue, n_entries, *arguments).wait()
+        return table
+
+    return _made_once(layout, "sequence_table", make)
 
 
 def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_rows: int):

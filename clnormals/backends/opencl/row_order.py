@@ -1,6 +1,7 @@
 """OpenCL: per-vertex rows from an internal order back to the caller's
 (kernels/restore_order.cl), for a reordered Topology's outputs and for the
-cluster kernels' rows written by sequence index (clusters.in_sequence_pays)."""
+cluster kernels' rows written by sequence index (clusters.in_sequence_pays),
+and the other way, the caller's positions to that sequence before them."""
 
 from __future__ import annotations
 
@@ -35,3 +36,19 @@ def enqueue_restore(
         np.int32(n_vertices),
         wait_for=wait_for,
     )
+
+
+def enqueue_to_sequence(
+    queue: cl.CommandQueue,
+    caller: cl.Buffer,
+    sequence: cl.Buffer,
+    internal: cl.Buffer,
+    n_vertices: int,
+    wait_for=None,
+) -> cl.Event:
+    """Enqueue internal[i] = caller[sequence[i]]: the (V * 3) float32 rows
+    of ``n_vertices`` vertices brought from the caller's order to an
+    internal one (``sequence`` (V,) int32, each internal index's caller
+    vertex, a permutation of [0, V)); the same gather as enqueue_restore,
+    the other way round."""
+    return enqueue_restore(queue, caller, sequence, internal, n_vertices, wait_for)
