@@ -589,7 +589,7 @@ CLUSTER_ARGUMENTS = ("ranges", "table_offsets", "table", "triangle_offsets", "tr
 
 
 def _cluster_arguments(layout: ClusterLayout) -> tuple[cl.Buffer, ...]:
-    """The layout's buffers in the order the cluster kernels take them."""
+    """The layout's buffers named by CLUSTER_ARGUMENTS, in that order."""
     return tuple(layout.buffers[name] for name in CLUSTER_ARGUMENTS)
 
 
