@@ -466,6 +466,29 @@ def test_normals_written_by_sequence_index_then_restored_keep_their_bits(weighti
         assert np.array_equal(normals, clnormals.vertex_normals(frame, topology, weighting=weighting, queue=queue))
 
 
+@pytest.mark.parametrize("lanes", [8, 1])
+@pytest.mark.parametrize("rule", clnormals.RULES)
+def test_corner_normals_from_positions_in_sequence_keep_their_bits(rule, lanes, queue, monkeypatch):
+    """Where the layout writes_in_sequence, the corner normals' stage 1 too
+    reads the positions brought to sequence order (into poisoned scratch)
+    through the table's sequence indices: the bits of the caller-order read
+    and of a Topology's first call (from its CSR), in both forms."""
+    monkeypatch.setattr(clusters, "lanes", lambda device: lanes)
+    vertices, faces = _shuffled_mesh_with_a_listed_vertex(seed=5)
+    topology = clnormals.Topology(faces, len(vertices))
+    options = {"crease_angle": 30.0, "weighting": "angle", "rule": rule, "queue": queue}
+    first = clnormals.corner_normals(vertices, topology, **options)  # from the CSR
+    layout = constants_of(topology, queue.context).build_clusters(queue, vertices, "angle")
+    assert layout.n_listed >= 1
+    results = {}
+    for in_sequence in (False, True):
+        layout.writes_in_sequence = in_sequence
+        results[in_sequence] = clnormals.corner_normals(vertices, topology, **options)
+    assert np.array_equal(results[False], first)
+    assert np.array_equal(results[True], first)
+    assert_corners_match_reference(results[True], vertices, faces, 30.0, "angle", rule)
+
+
 def test_rows_lines_per_vertex_counts_each_blocks_lines():
     # 12-byte rows: ids 0-5 on line 0, 6-10 on line 1, 11-15 on line 2
     assert clusters.rows_lines_per_vertex(np.arange(16), 16) == 3 / 16

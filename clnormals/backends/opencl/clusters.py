@@ -593,6 +593,27 @@ def _cluster_arguments(layout: ClusterLayout) -> tuple[cl.Buffer, ...]:
     return tuple(layout.buffers[name] for name in CLUSTER_ARGUMENTS)
 
 
+def _points_read(queue: cl.CommandQueue, layout: ClusterLayout, positions: cl.Buffer, scratch, wait_for):
+    """What the cluster kernels read the positions from: ``positions`` ((V *
+    3) float32, caller order) and the layout's buffers (CLUSTER_ARGUMENTS),
+    or, where ``layout.writes_in_sequence`` (a scattered caller order), the
+    positions brought to sequence order first, into ``scratch`` (one
+    prefetched pass over the scattered rows instead of each kernel's own
+    gather of them: 2.22M shuffled, ~3-4 ms faster), with the table's
+    sequence indices (sequence_table).  Returns ``(points, arguments,
+    events)``, the events the kernel must wait for."""
+    arguments = _cluster_arguments(layout)
+    if not layout.writes_in_sequence:
+        return positions, arguments, list(wait_for or [])
+    nbytes = 12 * layout.n_vertices
+    points = scratch("cluster_positions_in_sequence", nbytes)
+    buffers.poison(queue, points, nbytes)
+    b = layout.buffers
+    gathered = row_order.enqueue_to_sequence(queue, positions, b["sequence"], points, layout.n_vertices, wait_for)
+    arguments = tuple(sequence_table(queue, layout) if name == "table" else b[name] for name in CLUSTER_ARGUMENTS)
+    return points, arguments, [gathered]
+
+
 def _group_shape(device: cl.Device, layout: ClusterLayout) -> tuple[tuple[int], tuple[int]]:
     """The cluster kernels' (global size, local size) on ``device``: one
     work-group per cluster, of ``layout.group`` work-items (one per owned
@@ -647,17 +668,7 @@ def enqueue_vertex_normals(
         if in_sequence:  # the listed vertices' sequence rows stay unwritten: their rows come after
             buffers.poison(queue, rows, nbytes)
         size, local = _group_shape(queue.device, layout)
-        points, arguments, before = positions, _cluster_arguments(layout), events
-        if in_sequence:
-            # the positions first brought to sequence order too, where the
-            # kernel reads them by the table's sequence indices: one
-            # prefetched pass over the scattered rows instead of the
-            # kernel's own gather of them (2.22M shuffled: ~3-4 ms faster)
-            points = scratch("cluster_positions_in_sequence", nbytes)
-            buffers.poison(queue, points, nbytes)
-            sequence = b["sequence"]
-            before = [row_order.enqueue_to_sequence(queue, positions, sequence, points, layout.n_vertices, events)]
-            arguments = tuple(sequence_table(queue, layout) if n == "table" else b[n] for n in CLUSTER_ARGUMENTS)
+        points, arguments, before = _points_read(queue, layout, positions, scratch, events)
         written = buffers.launch(
             program["vertex_normals_clusters"],
             queue,
@@ -798,6 +809,7 @@ def enqueue_corner_stage(
     rule: str,
     half_threshold_squared: np.float32,
     layout: ClusterLayout | None,
+    scratch,
     magnitudes: cl.Buffer | None = None,
     wait_for=None,
 ) -> cl.Event:
@@ -812,6 +824,9 @@ def enqueue_corner_stage(
         corner_maps must have been made)
     magnitudes : with ``layout``, (n_clusters,) uint32 (output), as
         enqueue_vertex_normals writes it; None: not written
+    scratch : ``scratch(name, nbytes)``, a kept read-write buffer
+        (Workspace.scratch): the positions by sequence index where
+        ``layout.writes_in_sequence``
     Returns the last event."""
     program = _program(queue.context, weighting, True, CLN_FAN=int(rule == "fan"))
     links = (constants["slot_links"],) if rule == "fan" else ()
@@ -838,19 +853,20 @@ def enqueue_corner_stage(
     event = None
     if layout.n_clusters:
         size, local = _group_shape(queue.device, layout)
+        points, arguments, before = _points_read(queue, layout, positions, scratch, wait_for)
         event = buffers.launch(
             program["corner_normals_clusters"],
             queue,
             size,
-            positions,
-            *_cluster_arguments(layout),
+            points,
+            *arguments,
             *((_sequence_connected(queue, program, layout, links[0], topology.n_vertices),) if links else ()),
             kinds,
             vertex_normals,
             magnitudes,
             half_threshold_squared,
             local_size=local,
-            wait_for=wait_for,
+            wait_for=before or None,
         )
     if layout.n_listed or event is None:
         event = buffers.launch(

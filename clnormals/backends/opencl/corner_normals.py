@@ -149,6 +149,7 @@ def enqueue_corner_normals(
             rule=rule,
             half_threshold_squared=half_threshold_squared(crease_angle),
             layout=layout,
+            scratch=scratch,
             magnitudes=workspace.cluster_magnitudes(queue) if check_range and layout is not None else None,
             wait_for=wait,
         )
