@@ -61,6 +61,16 @@ CLN_INLINE void cln_cross(float ux, float uy, float uz, float vx, float vy, floa
 #define CLN_SQRT(x) sqrt(x)
 #endif
 
+/* 1 where the compiler is clang targeting x86, whose builtins give the
+ * streaming stores (__builtin_nontemporal_store, __builtin_ia32_sfence)
+ * that the CPU forms of vertex_normals_clusters and corner_normals_scatter
+ * use; else 0. */
+#if defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+#define CLN_CLANG_X86 1
+#else
+#define CLN_CLANG_X86 0
+#endif
+
 #define CLN_UNIFORM 0
 #define CLN_AREA    1
 #define CLN_ANGLE   2

@@ -371,7 +371,7 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
  * the AMD EPYC host of the earlier sessions measured ~1 ms).  They are
  * weakly ordered: each work-item ends with an sfence, which makes them
  * visible before corner_normals_crease overwrites some of the rows. */
-#if CLN_PREFETCH && defined(__clang__) && (defined(__x86_64__) || defined(__i386__))
+#if CLN_PREFETCH && CLN_CLANG_X86
 #define CLN_STREAM_ROWS 1
 #define CLN_STORE_ROW4(value, pointer) __builtin_nontemporal_store((value), (pointer))
 #else

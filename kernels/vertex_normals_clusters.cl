@@ -57,11 +57,7 @@
 #define CLN_PORTABLE 1
 #endif
 #endif
-#if !CLN_PORTABLE && (defined(__x86_64__) || defined(__i386__))
-#define CLN_X86 1 /* clang on x86 */
-#else
-#define CLN_X86 0
-#endif
+#define CLN_X86 (!CLN_PORTABLE && CLN_CLANG_X86) /* clang on x86, its builtins allowed */
 
 /* vertex_normals_clusters' output rows, written once and read only after
  * the kernel: in the CPU form (clang, x86) streaming stores, so that a core

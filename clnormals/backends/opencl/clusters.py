@@ -757,23 +757,28 @@ def sequence_rank(queue: cl.CommandQueue, layout: ClusterLayout) -> cl.Buffer:
     return _made_once(layout, "rank", make)
 
 
-def sequence_table(queue: cl.CommandQueue, layout: ClusterLayout) -> cl.Buffer:
-    """The layout's table by sequence index: each entry's vertex as its
-    sequence index (rank[table]), int32 on the device, made once per layout,
-    for the in-sequence route's vertex kernel, which reads the positions
-    brought to sequence order (kernel rows_in_sequence)."""
+def _ranks_of(queue: cl.CommandQueue, layout: ClusterLayout, name: str, vertices: cl.Buffer, n: int) -> cl.Buffer:
+    """``layout.buffers[name]``: rank[vertices[i]] for the ``n`` int32 vertex
+    ids of ``vertices``, each its sequence index (kernel rows_in_sequence),
+    made once per layout."""
     rank = sequence_rank(queue, layout)
 
     def make() -> cl.Buffer:
         program = _program(queue.context, "area", True, CLN_FAN=0)
-        n_entries = layout.sizes["table"]
-        table = buffers.new_buffer(queue.context, 4 * n_entries)
-        buffers.poison(queue, table, 4 * n_entries)
-        arguments = (layout.buffers["table"], rank, table, np.int32(n_entries))
-        buffers.launch(program["rows_in_sequence"], queue, n_entries, *arguments).wait()
-        return table
+        ranks = buffers.new_buffer(queue.context, 4 * n)
+        buffers.poison(queue, ranks, 4 * n)
+        buffers.launch(program["rows_in_sequence"], queue, n, vertices, rank, ranks, np.int32(n)).wait()
+        return ranks
 
-    return _made_once(layout, "sequence_table", make)
+    return _made_once(layout, name, make)
+
+
+def sequence_table(queue: cl.CommandQueue, layout: ClusterLayout) -> cl.Buffer:
+    """The layout's table by sequence index: each entry's vertex as its
+    sequence index (rank[table]), int32 on the device, made once per layout,
+    for the in-sequence route's cluster kernels, which read the positions
+    brought to sequence order."""
+    return _ranks_of(queue, layout, "sequence_table", layout.buffers["table"], layout.sizes["table"])
 
 
 def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Buffer, n_rows: int):
@@ -783,18 +788,8 @@ def corner_maps(queue: cl.CommandQueue, layout: ClusterLayout, row_vertex: cl.Bu
     int32, each vertex's sequence index (sequence_rank: the loop kernel,
     corner_kinds_listed); "sequence": (V,) int32, each index's vertex (the
     crease kernel)}``."""
-    rank = sequence_rank(queue, layout)
-
-    def make() -> cl.Buffer:
-        program = _program(queue.context, "area", True, CLN_FAN=0)
-        row_sequence = buffers.new_buffer(queue.context, 4 * n_rows)
-        buffers.poison(queue, row_sequence, 4 * n_rows)
-        arguments = (row_vertex, rank, row_sequence, np.int32(n_rows))
-        buffers.launch(program["rows_in_sequence"], queue, n_rows, *arguments).wait()
-        return row_sequence
-
-    row_sequence = _made_once(layout, "row_sequence", make)
-    return {"row_sequence": row_sequence, "rank": rank, "sequence": layout.buffers["sequence"]}
+    row_sequence = _ranks_of(queue, layout, "row_sequence", row_vertex, n_rows)
+    return {"row_sequence": row_sequence, "rank": sequence_rank(queue, layout), "sequence": layout.buffers["sequence"]}
 
 
 def enqueue_corner_stage(
