@@ -188,11 +188,11 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, rounds: int) -> dict:
 
     def straight_rows():
         """The shuffled mesh with its normals written straight by caller id
-        (the layout's writes_in_sequence turned off once built), to compare
+        (the layout's works_in_sequence turned off once built), to compare
         with the route the layout chose, in the same run."""
         layout = constants_of(topo_straight, queue.context).clusters()
         if layout is not None:
-            layout.writes_in_sequence = False
+            layout.works_in_sequence = False
         return clnormals.vertex_normals(shuffled_vertices, topo_straight, queue=queue)
 
     cases = {

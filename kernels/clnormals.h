@@ -109,6 +109,14 @@ CLN_INLINE int cln_max(int a, int b)
     return a > b ? a : b;
 }
 
+/* The end of a work-item's span of `span` items from `first`, within
+ * [0, n): first + span, or n for the last (compared as first < n - span,
+ * which does not overflow where first + span would). */
+CLN_INLINE int cln_span_end(int first, int span, int n)
+{
+    return first < n - span ? first + span : n;
+}
+
 /* dot(a, b) and length(a) of float3s written out: PoCL 3.0 calls its
  * builtins out of line in scalar kernels (the cluster kernel's). */
 CLN_INLINE float cln_dot3(float3 a, float3 b)

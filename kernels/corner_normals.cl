@@ -337,7 +337,7 @@ __kernel void corner_normals_crease(CLN_POSITIONS positions,
                                     const int n_vertices)
 {
     int first = (int)get_global_id(0) * span;
-    int last = first < n_vertices - span ? first + span : n_vertices;
+    int last = cln_span_end(first, span, n_vertices);
 #if CLN_PREFETCH
     /* the positions and output rows of the span's crease vertices first,
      * so that their misses overlap: vertex after vertex, each waited on

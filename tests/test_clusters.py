@@ -439,7 +439,7 @@ def _shuffled_mesh_with_a_listed_vertex(seed: int) -> tuple[np.ndarray, np.ndarr
 @pytest.mark.parametrize("lanes", [8, 1])
 @pytest.mark.parametrize("weighting", WEIGHTINGS)
 def test_normals_written_by_sequence_index_then_restored_keep_their_bits(weighting, lanes, queue, monkeypatch):
-    """A layout that writes_in_sequence (the cluster kernel's rows by
+    """A layout that works_in_sequence (the cluster kernel's rows by
     sequence index into poisoned scratch, restore_order to caller order,
     then the listed vertices' rows) gives the bits of the straight writes and
     of the CSR rows kernel, in both forms and in a pipeline, with the rows
@@ -453,7 +453,7 @@ def test_normals_written_by_sequence_index_then_restored_keep_their_bits(weighti
     results = {}
     for in_sequence in (False, True):
         for streaming in (False, True):
-            layout.writes_in_sequence, layout.streams_rows = in_sequence, streaming
+            layout.works_in_sequence, layout.streams_rows = in_sequence, streaming
             options = {"weighting": weighting, "method": "clusters", "queue": queue}
             results[in_sequence, streaming] = clnormals.vertex_normals(vertices, topology, **options)
     for result in results.values():
@@ -469,7 +469,7 @@ def test_normals_written_by_sequence_index_then_restored_keep_their_bits(weighti
 @pytest.mark.parametrize("lanes", [8, 1])
 @pytest.mark.parametrize("rule", clnormals.RULES)
 def test_corner_normals_from_positions_in_sequence_keep_their_bits(rule, lanes, queue, monkeypatch):
-    """Where the layout writes_in_sequence, the corner normals' stage 1 too
+    """Where the layout works_in_sequence, the corner normals' stage 1 too
     reads the positions brought to sequence order (into poisoned scratch)
     through the table's sequence indices: the bits of the caller-order read
     and of a Topology's first call (from its CSR), in both forms."""
@@ -482,7 +482,7 @@ def test_corner_normals_from_positions_in_sequence_keep_their_bits(rule, lanes, 
     assert layout.n_listed >= 1
     results = {}
     for in_sequence in (False, True):
-        layout.writes_in_sequence = in_sequence
+        layout.works_in_sequence = in_sequence
         results[in_sequence] = clnormals.corner_normals(vertices, topology, **options)
     assert np.array_equal(results[False], first)
     assert np.array_equal(results[True], first)
@@ -958,13 +958,13 @@ def test_a_non_finite_position_is_caught_after_the_kernel(
     not finite fails the device's check: the host's check then raises its
     usual error, naming the row (``out`` is written by then).  Also where
     the vertex kernel reads the positions brought to sequence order first
-    (writes_in_sequence)."""
+    (works_in_sequence)."""
     public, host_checked = CHECKED_CALLS[operation]
     _check_on_the_device(monkeypatch, lanes)
     vertices, faces = _fan_with_an_isolated_vertex()
     topology = _layout_built(queue, vertices, faces)
     layout = constants_of(topology, queue.context).clusters()
-    layout.writes_in_sequence = in_sequence
+    layout.works_in_sequence = in_sequence
     row = {"face vertex": 7, "vertex of no face": len(vertices) - 1, "listed vertex": 0}[where]
     assert (row in layout.listed) == (where == "listed vertex")
     frame = vertices.copy()

@@ -107,11 +107,12 @@ class ClusterLayout:
     listed* : the vertices no cluster takes, with their faces in caller ids
     listed (host) : (n_listed,) int32, those vertices' caller ids; every
         other vertex is owned by exactly one cluster
-    writes_in_sequence : whether the vertex kernel reads the positions
+    works_in_sequence : whether the cluster kernels read the positions
         brought to sequence order (row_order.enqueue_to_sequence, with
-        sequence_table) and writes its normals by sequence index, which
-        restore_order then brings to caller order (in_sequence_pays decides
-        it); else it reads and writes by caller id
+        sequence_table) and the vertex kernel writes its normals by
+        sequence index, which restore_order then brings to caller order
+        (in_sequence_pays decides it); else they read, and it writes, by
+        caller id
     streams_rows : whether the vertex kernel writes its rows by caller id
         with streaming stores where its form has them (from
         STREAMING_MIN_VERTICES vertices)
@@ -124,7 +125,7 @@ class ClusterLayout:
     sizes: dict[str, int]  # element counts, for tests and docs/performance.md
     listed: np.ndarray
     n_vertices: int
-    writes_in_sequence: bool
+    works_in_sequence: bool
     streams_rows: bool
 
 
@@ -418,7 +419,7 @@ def build(queue: cl.CommandQueue, topology: Topology, positions: np.ndarray, gro
         listed=np.ascontiguousarray(listed_callers, np.int32),
         n_vertices=n_vertices,
         # the in-sequence route restores by each caller vertex's sequence index: not for internal ids
-        writes_in_sequence=not topology.is_reordered and in_sequence_pays(context.devices[0], sequence, group),
+        works_in_sequence=not topology.is_reordered and in_sequence_pays(context.devices[0], sequence, group),
         streams_rows=n_vertices >= STREAMING_MIN_VERTICES,
     )
 
@@ -596,14 +597,14 @@ def _cluster_arguments(layout: ClusterLayout) -> tuple[cl.Buffer, ...]:
 def _points_read(queue: cl.CommandQueue, layout: ClusterLayout, positions: cl.Buffer, scratch, wait_for):
     """What the cluster kernels read the positions from: ``positions`` ((V *
     3) float32, caller order) and the layout's buffers (CLUSTER_ARGUMENTS),
-    or, where ``layout.writes_in_sequence`` (a scattered caller order), the
+    or, where ``layout.works_in_sequence`` (a scattered caller order), the
     positions brought to sequence order first, into ``scratch`` (one
     prefetched pass over the scattered rows instead of each kernel's own
     gather of them: 2.22M shuffled, ~3-4 ms faster), with the table's
     sequence indices (sequence_table).  Returns ``(points, arguments,
     events)``, the events the kernel must wait for."""
     arguments = _cluster_arguments(layout)
-    if not layout.writes_in_sequence:
+    if not layout.works_in_sequence:
         return positions, arguments, list(wait_for or [])
     nbytes = 12 * layout.n_vertices
     points = scratch("cluster_positions_in_sequence", nbytes)
@@ -656,13 +657,13 @@ def enqueue_vertex_normals(
     float bits (``largest_magnitude`` reads them).  ``scratch(name,
     nbytes)`` gives a kept read-write buffer (Workspace.scratch): the
     positions and the rows by sequence index where
-    ``layout.writes_in_sequence``.  Returns the events to wait for."""
+    ``layout.works_in_sequence``.  Returns the events to wait for."""
     program = _program(queue.context, weighting)
     b = layout.buffers
     events = list(wait_for or [])
     done = []
     if layout.n_clusters:
-        in_sequence = layout.writes_in_sequence
+        in_sequence = layout.works_in_sequence
         nbytes = 12 * layout.n_vertices
         rows = scratch("cluster_rows_in_sequence", nbytes) if in_sequence else normals
         if in_sequence:  # the listed vertices' sequence rows stay unwritten: their rows come after
@@ -821,7 +822,7 @@ def enqueue_corner_stage(
         enqueue_vertex_normals writes it; None: not written
     scratch : ``scratch(name, nbytes)``, a kept read-write buffer
         (Workspace.scratch): the positions by sequence index where
-        ``layout.writes_in_sequence``
+        ``layout.works_in_sequence``
     Returns the last event."""
     program = _program(queue.context, weighting, True, CLN_FAN=int(rule == "fan"))
     links = (constants["slot_links"],) if rule == "fan" else ()
