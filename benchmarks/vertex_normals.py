@@ -185,6 +185,10 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, rounds: int) -> dict:
         return lambda: clnormals.vertex_normals(positions, topology, queue=queue, **options)
 
     topo_straight = clnormals.Topology(shuffled_faces, n_vertices)
+    renumbered = {}  # the mesh renumbered once by reorder_mesh, each method
+    for method in clnormals.REORDER_METHODS:
+        new_vertices, new_faces, _ = clnormals.reorder_mesh(vertices, faces, method=method)
+        renumbered[method] = (np.ascontiguousarray(new_vertices), clnormals.Topology(new_faces, n_vertices))
 
     def straight_rows():
         """The shuffled mesh with its normals written straight by caller id
@@ -202,6 +206,11 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, rounds: int) -> dict:
         "clnormals fused, caller order": (call(vertices, topo_file, method="fused"), None),
         "clnormals fused, shuffled mesh": (call(shuffled_vertices, topo_shuffled, method="fused"), None),
         "clnormals fused, reorder='rcm'": (call(vertices, topo_rcm, method="fused"), None),
+        **{
+            f"clnormals clusters, reorder_mesh(method={method!r})'d": (call(*renumbered[method]), None)
+            for method in clnormals.REORDER_METHODS
+        },
+        "clnormals fused, reorder_mesh(method='rcm')'d": (call(*renumbered["rcm"], method="fused"), None),
         "clnormals gather, caller order": (call(vertices, topo_file, method="gather"), None),
         "clnormals one-shot (raw faces, stream)": (call(vertices, faces), None),
         "  device only: clusters, caller order": (device_only(queue, topo_file, vertices), None),

@@ -11,7 +11,7 @@ function that computes takes ``backend="opencl"`` (default) or ``"numpy"``
 - ``weld(points, tolerance=0.0)``: which points of a soup are one vertex
 - ``split_vertices(vertices, faces, corner_normals)``: an export-ready mesh
 - ``Topology(faces, n_vertices)``: connectivity built once, reused every frame
-- ``reorder_mesh(vertices, faces)``: renumber a mesh once for memory locality
+- ``reorder_mesh(vertices, faces, method="rcm")``: renumber a mesh once for memory locality
 - ``NormalsPipeline(topology, ...)``: deforming meshes, double-buffered
   (``submit``/``compute``/``map``); ``vertex_normals_batch``, ``corner_normals_batch``
 - ``grid_normals(points (H, W, 3))``, ``heightfield_normals(heights (H, W), spacing)``:
@@ -44,7 +44,7 @@ from .implicit import BUILTINS as IMPLICIT_BUILTINS
 from .implicit import ImplicitExpressionError
 from .pipeline import NormalsPipeline, PendingNormals, corner_normals_batch, vertex_normals_batch
 from .split import split_vertices
-from .topology import Topology, reorder_mesh
+from .topology import REORDER_METHODS, Topology, reorder_mesh
 from .validate import BACKENDS, DIAGONALS, RULES, WEIGHTINGS
 from .weld import weld
 
@@ -54,6 +54,7 @@ __all__ = [
     "BACKENDS",
     "DIAGONALS",
     "IMPLICIT_BUILTINS",
+    "REORDER_METHODS",
     "RULES",
     "WEIGHTINGS",
     "Diagnosis",

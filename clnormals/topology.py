@@ -425,8 +425,50 @@ def slot_reach() -> np.ndarray:
     return _REACH
 
 
-def reorder_mesh(vertices, faces=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Renumber a mesh once in reverse Cuthill-McKee order, for locality.
+REORDER_METHODS = ("rcm", "morton")
+"""The vertex orders ``reorder_mesh`` offers."""
+
+_MORTON_BITS = 21
+"""Bits a coordinate in ``_morton_order``'s codes (3 x 21 = 63 of a uint64)."""
+
+
+def _spread_bits(values: np.ndarray) -> np.ndarray:
+    """(n,) uint64: each value's low _MORTON_BITS bits moved to every third
+    bit (bit i to bit 3i), so that three of them interleave by shifts."""
+    x = values.astype(np.uint64) & np.uint64((1 << _MORTON_BITS) - 1)
+    for shift, mask in (
+        (32, 0x001F00000000FFFF),
+        (16, 0x001F0000FF0000FF),
+        (8, 0x100F00F00F00F00F),
+        (4, 0x10C30C30C30C30C3),
+        (2, 0x1249249249249249),
+    ):
+        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
+    return x
+
+
+def _morton_order(positions: np.ndarray) -> np.ndarray:
+    """(V,) int32: the vertices along the Morton (Z-order) curve of their
+    positions ((V, 3) finite floats), quantized to 2**21 cells an axis of
+    their bounding cube; ties in caller order.  All points in one place:
+    the caller's order."""
+    points = np.asarray(positions, dtype=np.float64)
+    if not len(points):
+        return np.zeros(0, dtype=np.int32)
+    low = points.min(axis=0)
+    extent = float((points.max(axis=0) - low).max())
+    if not extent > 0.0:
+        return np.arange(len(points), dtype=np.int32)
+    cells = (1 << _MORTON_BITS) - 1
+    quantized = np.clip(((points - low) * (cells / extent)).astype(np.int64), 0, cells)
+    codes = _spread_bits(quantized[:, 0])
+    codes |= _spread_bits(quantized[:, 1]) << np.uint64(1)
+    codes |= _spread_bits(quantized[:, 2]) << np.uint64(2)
+    return np.argsort(codes, kind="stable").astype(np.int32)
+
+
+def reorder_mesh(vertices, faces=None, *, method: str = "rcm") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Renumber a mesh once for memory locality.
 
     Kernels gather each vertex's neighbours; when neighbours sit close in
     memory that is faster (see benchmarks/vertex_normals.py).  Unlike
@@ -437,6 +479,16 @@ def reorder_mesh(vertices, faces=None) -> tuple[np.ndarray, np.ndarray, np.ndarr
     ----------
     vertices : (V, 3) float array_like, or a trimesh.Trimesh (then omit faces)
     faces : (F, 3) int array_like
+    method : "rcm" (default), reverse Cuthill-McKee over the vertex graph:
+        the order a Topology's first call and the "fused" and "gather"
+        methods read fastest; or "morton", the vertices along a Morton
+        (Z-order) curve of their positions (which must be finite): the
+        order the cluster layout, a reused Topology's default from its
+        second call, reads fastest, and quicker to make.  Measured at 2.22M
+        vertices (docs/performance.md, "Thirteenth session"): the cluster
+        layout 18.9–20.8 ms a call after "morton" against 20.1–22.2 after
+        "rcm" and 20.2–22.1 in file order; "fused" 23.9 against 20.2 after
+        "rcm"; made in 0.5 s against ~2.8.
 
     Returns
     -------
@@ -447,5 +499,15 @@ def reorder_mesh(vertices, faces=None) -> tuple[np.ndarray, np.ndarray, np.ndarr
     """
     vertices, faces = validate.split_mesh(vertices, faces, "faces")
     vertices = np.asarray(vertices)
-    topology = Topology(faces, len(vertices), reorder="rcm")
-    return vertices[topology.order], np.array(topology.internal_faces), np.array(topology.order)
+    if method not in REORDER_METHODS:
+        raise ValueError(f"method must be one of {REORDER_METHODS}; found {method!r}")
+    if method == "rcm":
+        topology = Topology(faces, len(vertices), reorder="rcm")
+        return vertices[topology.order], np.array(topology.internal_faces), np.array(topology.order)
+    faces = validate.faces(faces, len(vertices))
+    order = _morton_order(validate.positions(vertices)[0] if len(vertices) else np.zeros((0, 3)))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order), dtype=np.int32)
+    renumbered = rank[faces]
+    by_min_vertex = np.argsort(renumbered.min(axis=1), kind="stable") if len(faces) else np.zeros(0, np.intp)
+    return vertices[order], np.ascontiguousarray(renumbered[by_min_vertex], dtype=np.int32), order

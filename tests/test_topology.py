@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import clnormals
-from clnormals.topology import SLOTS
+from clnormals.topology import REORDER_METHODS, SLOTS
 
 from .helpers import procedural_mesh
 
@@ -56,14 +56,64 @@ def test_rcm_improves_locality_of_a_shuffled_mesh():
     assert np.median(internal.max(axis=1) - internal.min(axis=1)) < spread_before / 20
 
 
-def test_reorder_mesh_keeps_the_mesh(queue):
+@pytest.mark.parametrize("method", REORDER_METHODS)
+def test_reorder_mesh_keeps_the_mesh(method, queue):
     vertices, faces = procedural_mesh(3000, seed=9)
-    new_vertices, new_faces, order = clnormals.reorder_mesh(vertices, faces)
+    new_vertices, new_faces, order = clnormals.reorder_mesh(vertices, faces, method=method)
+    assert new_faces.dtype == np.int32 and order.dtype == np.int32
+    assert np.array_equal(np.sort(order), np.arange(len(vertices)))
+    assert np.all(np.diff(new_faces.min(axis=1)) >= 0)  # sorted by their smallest vertex
     assert np.array_equal(new_vertices, vertices[order])
     assert sorted(map(tuple, order[new_faces])) == sorted(map(tuple, faces))  # same triangles, same windings
     before = clnormals.vertex_normals(vertices, faces, queue=queue)
     after = clnormals.vertex_normals(new_vertices, new_faces, queue=queue)
     assert np.abs(after - before[order]).max() < 1e-6
+
+
+def _morton_code_by_bits(cell: np.ndarray) -> int:
+    """The Morton code of one (3,) cell, bit by bit (bit b of axis a to bit
+    3b + a): the reference for reorder_mesh's shifts-and-masks codes."""
+    return sum(((int(cell[axis]) >> bit) & 1) << (3 * bit + axis) for bit in range(21) for axis in range(3))
+
+
+def test_morton_order_follows_the_codes_bit_by_bit():
+    rng = np.random.default_rng(5)
+    vertices = rng.normal(size=(400, 3)) * [3.0, 1.0, 0.2] + 7.0
+    _, _, order = clnormals.reorder_mesh(vertices, np.zeros((0, 3), np.int32), method="morton")
+    low, extent = vertices.min(axis=0), (vertices.max(axis=0) - vertices.min(axis=0)).max()
+    cells = np.clip(((vertices - low) * ((2**21 - 1) / extent)).astype(np.int64), 0, 2**21 - 1)
+    codes = np.array([_morton_code_by_bits(cell) for cell in cells], dtype=object)
+    assert len(set(codes)) == len(codes)  # no ties: the order is the codes' alone
+    assert list(order) == sorted(range(len(codes)), key=lambda i: codes[i])
+
+
+def test_morton_order_depends_on_the_positions_alone():
+    """The same mesh in any vertex order renumbers to the same vertices, and
+    neighbours in the new order sit close (a shuffled order's steps are
+    the mesh's size)."""
+    vertices, faces = procedural_mesh(3000, seed=12)
+    shuffle = np.random.default_rng(3).permutation(len(vertices))
+    rank = np.empty_like(shuffle)
+    rank[shuffle] = np.arange(len(shuffle))
+    shuffled_vertices, shuffled_faces = vertices[shuffle], rank[faces]
+    new_vertices, _, _ = clnormals.reorder_mesh(vertices, faces, method="morton")
+    from_shuffled, _, _ = clnormals.reorder_mesh(shuffled_vertices, shuffled_faces, method="morton")
+    assert np.array_equal(new_vertices, from_shuffled)
+    step = np.median(np.linalg.norm(np.diff(new_vertices, axis=0), axis=1))
+    shuffled_step = np.median(np.linalg.norm(np.diff(shuffled_vertices, axis=0), axis=1))
+    assert step < shuffled_step / 10
+
+
+def test_reorder_mesh_refuses_what_it_cannot_order():
+    vertices, faces = procedural_mesh(200, seed=1)
+    with pytest.raises(ValueError, match="method"):
+        clnormals.reorder_mesh(vertices, faces, method="hilbert")
+    broken = vertices.copy()
+    broken[7] = np.inf
+    with pytest.raises(ValueError, match="row 7"):
+        clnormals.reorder_mesh(broken, faces, method="morton")
+    same_point = np.ones((3, 3))
+    assert list(clnormals.reorder_mesh(same_point, np.array([[0, 1, 2]]), method="morton")[2]) == [0, 1, 2]
 
 
 def _topology_arrays(topology) -> dict:
