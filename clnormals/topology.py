@@ -485,10 +485,10 @@ def reorder_mesh(vertices, faces=None, *, method: str = "rcm") -> tuple[np.ndarr
         (Z-order) curve of their positions (which must be finite): the
         order the cluster layout, a reused Topology's default from its
         second call, reads fastest, and quicker to make.  Measured at 2.22M
-        vertices (docs/performance.md, "Thirteenth session"): the cluster
-        layout 18.9–20.8 ms a call after "morton" against 20.1–22.2 after
-        "rcm" and 20.2–22.1 in file order; "fused" 23.9 against 20.2 after
-        "rcm"; made in 0.5 s against ~2.8.
+        vertices (docs/performance.md, "Thirteenth session"; one process,
+        alternated): the cluster layout 19.3 ms a call after "morton"
+        against 20.4 after "rcm" and 20.9 in file order; "fused" 23.9
+        against 20.2 after "rcm"; made in 0.5 s against ~2.8.
 
     Returns
     -------
