@@ -34,6 +34,16 @@ def _frozen(array: np.ndarray) -> np.ndarray:
     return array
 
 
+def _renumbered_faces(faces: np.ndarray, rank: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(new_faces, face_order)``: (F, 3) int32 ``faces`` renumbered by
+    ``rank`` (new index of each vertex) and sorted, stably, by their smallest
+    vertex, so that face reads follow vertex reads; (F,) int32, the old index
+    of each new face."""
+    renumbered = rank[faces]
+    by_min_vertex = np.argsort(renumbered.min(axis=1), kind="stable").astype(np.int32)
+    return np.ascontiguousarray(renumbered[by_min_vertex], dtype=np.int32), by_min_vertex
+
+
 class Topology:
     """Connectivity of a triangle mesh, independent of vertex positions.
 
@@ -142,9 +152,8 @@ class Topology:
     def _internal(self) -> tuple[np.ndarray, np.ndarray | None]:
         if self.reorder is None:  # the face order only when asked for: 4 B a face to make
             return self.faces, None
-        renumbered = self.rank[self.faces]
-        by_min_vertex = np.argsort(renumbered.min(axis=1), kind="stable").astype(np.int32)
-        return _frozen(np.ascontiguousarray(renumbered[by_min_vertex])), _frozen(by_min_vertex)
+        faces, by_min_vertex = _renumbered_faces(self.faces, self.rank)
+        return _frozen(faces), _frozen(by_min_vertex)
 
     @property
     def internal_faces(self) -> np.ndarray:
@@ -505,9 +514,7 @@ def reorder_mesh(vertices, faces=None, *, method: str = "rcm") -> tuple[np.ndarr
         topology = Topology(faces, len(vertices), reorder="rcm")
         return vertices[topology.order], np.array(topology.internal_faces), np.array(topology.order)
     faces = validate.faces(faces, len(vertices))
-    order = _morton_order(validate.positions(vertices)[0] if len(vertices) else np.zeros((0, 3)))
+    order = _morton_order(validate.positions(vertices)[0])
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order), dtype=np.int32)
-    renumbered = rank[faces]
-    by_min_vertex = np.argsort(renumbered.min(axis=1), kind="stable") if len(faces) else np.zeros(0, np.intp)
-    return vertices[order], np.ascontiguousarray(renumbered[by_min_vertex], dtype=np.int32), order
+    return vertices[order], _renumbered_faces(faces, rank)[0], order

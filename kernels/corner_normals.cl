@@ -404,7 +404,7 @@ __kernel void corner_normals_scatter(__global const int *row_vertex,
 {
     const __global float *m = vertex_normals;
     int r = 4 * quads * (int)get_global_id(0);
-    int end = r < n_rows - 4 * quads ? r + 4 * quads : n_rows;
+    int end = cln_span_end(r, 4 * quads, n_rows);
     for (; r + 4 <= end; r += 4) {
 #if CLN_PREFETCH
         /* the stage-1 rows of the corners 512 rows ahead: a CPU's gathers
