@@ -124,7 +124,10 @@ def vertex_normals(
     queue : pyopencl.CommandQueue, optional (default device otherwise)
     method : OpenCL only: "clusters" (the Topology's cluster layout: each
         triangle computed once per cluster in local memory; the layout is
-        built on first use), "fused" (one kernel over per-vertex face pairs),
+        built on first use), "ring" (each vertex's one-ring of neighbours in
+        fan order: the fastest where neighbours have near ids, as after
+        ``reorder_mesh(..., method="rcm")``, and slow where they are
+        scattered), "fused" (one kernel over per-vertex face pairs),
         "gather" (face kernel, then a CSR gather), "stream" (CPU devices:
         face streams summed into per-thread accumulators, no adjacency
         built), or "auto" (default): for a Topology "clusters" from its

@@ -117,8 +117,8 @@ class NormalsPipeline:
     rule : "cone" or "fan", with crease_angle
     method : vertex normals of a Topology on OpenCL only, as for
         ``vertex_normals``: "auto" (default) or "clusters" (the Topology's
-        cluster layout, built at the first frame), "fused" or "gather"
-        (per-vertex layouts that need no build from positions); every other
+        cluster layout, built at the first frame), "ring", "fused" or
+        "gather" (per-vertex layouts that need no build from positions); every other
         pipeline takes "auto".  Each method gives the bits of the one-call
         API with the same method
     queue : pyopencl.CommandQueue, optional (default device otherwise); an
@@ -292,7 +292,7 @@ def _pipeline_method(method: str, fixed: bool) -> str:
         raise ValueError(f"method applies to the vertex normals of a Topology only; found {method!r}")
     if method == "stream":
         raise ValueError(
-            "a pipeline runs on a Topology's layout: method must be 'auto', 'clusters', 'fused' or 'gather'"
+            "a pipeline runs on a Topology's layout: method must be 'auto', 'clusters', 'ring', 'fused' or 'gather'"
         )
     return method
 

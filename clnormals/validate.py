@@ -23,7 +23,7 @@ RULES = ("cone", "fan")
 BACKENDS = ("opencl", "numpy")
 """``opencl``: the kernels in kernels/; ``numpy``: the float64 specification."""
 
-METHODS = ("auto", "clusters", "fused", "gather", "stream")
+METHODS = ("auto", "clusters", "ring", "fused", "gather", "stream")
 """How the OpenCL backend computes vertex normals (see ``vertex_normals``)."""
 
 DIAGONALS = ("main", "anti")

@@ -287,7 +287,7 @@ def test_constructor_checks(queue):
     assert specification.vertex_normals(base, faces).shape == (len(base), 3)
 
 
-@pytest.mark.parametrize("method", ["fused", "gather", "clusters"])
+@pytest.mark.parametrize("method", ["fused", "gather", "clusters", "ring"])
 def test_each_method_gives_the_bits_of_the_one_call_api_with_that_method(method, queue):
     base, faces = procedural_mesh(4000, seed=15)
     topology = clnormals.Topology(faces, len(base))
@@ -311,7 +311,7 @@ def test_method_checks(queue):
     assert clnormals.NormalsPipeline(topology, queue=queue).method == "clusters"
     with pytest.raises(ValueError, match="method must be one of"):
         clnormals.NormalsPipeline(topology, method="slots")
-    with pytest.raises(ValueError, match="method must be 'auto', 'clusters', 'fused' or 'gather'"):
+    with pytest.raises(ValueError, match="method must be 'auto', 'clusters', 'ring', 'fused' or 'gather'"):
         clnormals.NormalsPipeline(topology, method="stream")
     with pytest.raises(ValueError, match="vertex normals of a Topology only"):
         clnormals.NormalsPipeline(topology, crease_angle=30.0, method="fused")

@@ -65,7 +65,7 @@ def workloads(queue, topology, grid_points, heights, frames):
         "numpy backend": lambda: clnormals.vertex_normals(vertices, topology, backend="numpy"),
     }
     for weighting in clnormals.WEIGHTINGS:
-        for method in ("auto", "clusters", "fused", "gather"):
+        for method in ("auto", "clusters", "ring", "fused", "gather"):
             calls[f"vertex_normals, Topology, {weighting}, {method}"] = lambda w=weighting, m=method: (
                 clnormals.vertex_normals(vertices, topology, weighting=w, method=m, **options)
             )

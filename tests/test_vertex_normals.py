@@ -30,6 +30,8 @@ WEIGHTINGS = clnormals.WEIGHTINGS
 LAYOUTS = [
     ("clusters", None),
     ("clusters", "rcm"),
+    ("ring", None),
+    ("ring", "rcm"),
     ("fused", None),
     ("fused", "rcm"),
     ("gather", None),
@@ -234,14 +236,15 @@ def test_sliver_triangles(far, weighting, queue):
     for method in ("gather", "stream", "clusters"):
         robust = opencl_normals(vertices, faces, weighting, method, None, queue)
         assert_directions_agree(robust, expected, 1e-4)
-    # the fused kernel uses each corner's own edges: within its documented
-    # bound ~eps / sin(corner) at the sharp corner, and unit everywhere
-    fused = opencl_normals(vertices, faces, weighting, "fused", None, queue)
-    assert_unit_or_zero(fused)
+    # the fused and one-ring kernels use each corner's own edges: within their
+    # documented bound ~eps / sin(corner) at the sharp corner, and unit everywhere
     sine = np.linalg.norm(np.cross(vertices[1] - vertices[2], vertices[0] - vertices[2]).astype(np.float64)) / (
         np.linalg.norm(vertices[1] - vertices[2]) * np.linalg.norm(vertices[0] - vertices[2])
     )
-    assert_directions_agree(fused, expected, np.degrees(8 * np.finfo(np.float32).eps / sine))
+    for method in ("fused", "ring"):
+        per_corner = opencl_normals(vertices, faces, weighting, method, None, queue)
+        assert_unit_or_zero(per_corner)
+        assert_directions_agree(per_corner, expected, np.degrees(8 * np.finfo(np.float32).eps / sine))
 
 
 def test_sliver_face_normals(queue):

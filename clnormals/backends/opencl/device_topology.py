@@ -20,7 +20,7 @@ import numpy as np
 import pyopencl as cl
 
 from ...topology import Topology
-from . import buffers, clusters, row_order, topology_build
+from . import buffers, clusters, ring, row_order, topology_build
 from .programs import kernels
 
 
@@ -38,6 +38,8 @@ class TopologyConstants:
         self._derived: dict[str, cl.Buffer] = {}
         self._derived_lock = threading.Lock()  # not _lock: a make() reads the topology arrays
         self._clusters: clusters.ClusterLayout | None = None
+        self._ring: ring.RingLayout | None = None
+        self._ring_lock = threading.Lock()  # not _lock: ring.build reads the constants
         self._automatic_calls = 0
 
     @property
@@ -67,6 +69,15 @@ class TopologyConstants:
                 group = clusters.group_size(self.context, weighting)
                 self._clusters = clusters.build(queue, self.topology, vertices, group)
             return self._clusters
+
+    def ring(self, queue: cl.CommandQueue) -> ring.RingLayout:
+        """The one-ring layout (ring.build), built on first request."""
+        if self._ring is not None:  # every call asks: no locks once built
+            return self._ring
+        with self._ring_lock:
+            if self._ring is None:
+                self._ring = ring.build(queue, self)
+            return self._ring
 
     def prefers_clusters(self) -> bool:
         """For ``method="auto"``: whether this call should use the cluster

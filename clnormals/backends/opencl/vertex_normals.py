@@ -8,7 +8,7 @@ import pyopencl as cl
 
 from ...topology import SLOTS, Topology
 from ...validate import WEIGHTINGS
-from . import buffers, clusters, range_check
+from . import buffers, clusters, range_check, ring
 from .device_topology import Workspace, compute_once, constants_of
 from .face_normals import corner_weight_arguments, enqueue_face_normals
 from .programs import kernels
@@ -41,8 +41,9 @@ def enqueue_vertex_normals(
     normals : (V * 3) float32 packed, caller order (device buffer, output)
     method : "clusters" (the cluster layout, TopologyConstants.build_clusters;
         "rows" where none is built yet), "rows" (the same sums, the same
-        bits, from the CSR alone), "fused" (one kernel over per-vertex face
-        pairs) or "gather" (the face kernel, then a CSR gather)
+        bits, from the CSR alone), "ring" (each vertex's one-ring, ring.py),
+        "fused" (one kernel over per-vertex face pairs) or "gather" (the
+        face kernel, then a CSR gather)
     check_range : with "clusters", also write the workspace's
         cluster_magnitudes (range_check.compute_checked reads them)
     Returns the events to wait for.  The caller holds ``workspace.lock``
@@ -95,6 +96,17 @@ def enqueue_vertex_normals(
                 np.int32(n_overflow_vertices),
                 wait_for=[event],
             )
+    elif method == "ring":
+        event = ring.enqueue_vertex_normals(
+            queue,
+            constants.ring(queue),
+            constants,
+            internal,
+            packed,
+            internal_normals,
+            weighting=weighting,
+            wait_for=wait,
+        )
     elif method == "rows":
         event = buffers.launch(
             clusters.rows_kernel(queue.context, weighting, packed),
@@ -139,7 +151,7 @@ def enqueue_vertex_normals(
             wait_for=[event],
         )
     else:
-        raise ValueError(f"method must be 'clusters', 'rows', 'fused' or 'gather'; found {method!r}")
+        raise ValueError(f"method must be 'clusters', 'rows', 'ring', 'fused' or 'gather'; found {method!r}")
     return workspace.from_internal(queue, internal_normals, normals, [event])
 
 

@@ -1,0 +1,117 @@
+"""OpenCL: smooth vertex normals over each vertex's one-ring in fan order
+(kernels/vertex_normals_ring.cl; docs/algorithms.md, "The one-ring").
+
+The one-ring layout is RING_SLOTS neighbour ids a vertex, column-major,
+built once per Topology and context from its CSR by one device pass
+(ring_build); the vertices it cannot hold are listed and summed from the
+CSR by a second kernel.  Per call: one kernel, 32 B of ids a vertex, each
+neighbour's point read once.  It reads the positions by vertex id, so it
+is fast where neighbours have near ids (a mesh renumbered by
+``reorder_mesh``, a small mesh whose points stay in cache) and slow where
+they lie far apart (docs/performance.md, "The one-ring kernel").
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pyopencl as cl
+
+from ...validate import WEIGHTINGS
+from . import buffers
+from .programs import kernels
+
+RING_SLOTS = 8
+"""Neighbour ids a vertex (a fan of up to 7 faces).  At 2.22M vertices
+(the bunny subdivided 3x, renumbered by RCM) 8 slots measured 11.75 ms a
+call against 12.08 with 7; the bunny itself has 12% of its vertices on 7
+faces or more."""
+
+
+@dataclass(frozen=True)
+class RingLayout:
+    """A Topology's one-ring layout on one context (device buffers).
+
+    ring : (RING_SLOTS * V) int32, slot s of vertex v at s * V + v (internal ids)
+    listed : (n_listed,) int32, the internal ids of the vertices summed from
+        the CSR instead (at least a 16-byte buffer)
+    """
+
+    ring: cl.Buffer
+    listed: cl.Buffer
+    n_listed: int
+
+
+def _program(context: cl.Context, **defines: int) -> dict[str, cl.Kernel]:
+    return kernels(context, "vertex_normals_ring.cl", CLN_RING=RING_SLOTS, **defines)
+
+
+def build(queue: cl.CommandQueue, constants) -> RingLayout:
+    """The one-ring layout of ``constants`` (a TopologyConstants) on
+    ``queue``'s context; waits for its kernel."""
+    context = queue.context
+    n_vertices = constants.topology.n_vertices
+    ring = cl.Buffer(context, cl.mem_flags.READ_WRITE, max(16, 4 * RING_SLOTS * n_vertices))
+    buffers.poison(queue, ring, 4 * RING_SLOTS * n_vertices)
+    flags = buffers.HostOutput(queue, np.empty(n_vertices, np.uint8))
+    buffers.poison(queue, flags.buffer, n_vertices)
+    built = buffers.launch(
+        _program(context)["ring_build"],
+        queue,
+        n_vertices,
+        constants["csr_offsets"],
+        constants["csr_corners"],
+        constants["internal_faces"],
+        ring,
+        flags.buffer,
+        np.int32(n_vertices),
+    )
+    listed = np.flatnonzero(flags.fetch([built])).astype(np.int32)
+    return RingLayout(ring, buffers.constant(context, listed), len(listed))
+
+
+def enqueue_vertex_normals(
+    queue: cl.CommandQueue,
+    layout: RingLayout,
+    constants,
+    positions: cl.Buffer,
+    packed_positions: bool,
+    normals: cl.Buffer,
+    *,
+    weighting: str,
+    wait_for=None,
+) -> cl.Event:
+    """Enqueue the one-ring kernels: ``positions`` (internal order, packed
+    (V * 3) float32 or (V,) float4 per ``packed_positions``) to ``normals``
+    ((V * 3) float32, internal order, every row written).  Returns the last
+    event."""
+    n_vertices = constants.topology.n_vertices
+    program = _program(
+        queue.context, CLN_WEIGHTING=WEIGHTINGS.index(weighting), CLN_PACKED_POSITIONS=int(packed_positions)
+    )
+    event = buffers.launch(
+        program["vertex_normals_ring"],
+        queue,
+        n_vertices,
+        positions,
+        layout.ring,
+        normals,
+        np.int32(n_vertices),
+        wait_for=wait_for,
+    )
+    if layout.n_listed:
+        event = buffers.launch(
+            program["vertex_normals_ring_listed"],
+            queue,
+            layout.n_listed,
+            positions,
+            layout.listed,
+            constants["csr_offsets"],
+            constants["csr_corners"],
+            constants["internal_faces"],
+            normals,
+            np.int32(layout.n_listed),
+            wait_for=[event],
+        )
+    return event
