@@ -1,10 +1,12 @@
 """Benchmark: smooth vertex normals (area weighting unless stated) on the
 standard meshes, in the caller's file order and with the vertices shuffled
 (as the layout writes them, and straight by caller id for comparison),
-clnormals on OpenCL (the cluster layout that a reused Topology runs on, and
-the older fused and gather kernels) against the numpy reference, trimesh,
-and VTK, Open3D and a warp-lang scatter kernel when installed, and against
-the memory-bandwidth floor measured in the same run.  Every case is timed
+clnormals on OpenCL (the cluster layout that a reused Topology runs on in
+file order, the one-ring kernel that "auto" takes once the mesh is
+renumbered by reorder_mesh, and the older fused and gather kernels)
+against the numpy reference, trimesh, and VTK, Open3D and a warp-lang
+scatter kernel when installed, and against the memory-bandwidth floor
+measured in the same run.  Every case is timed
 in interleaved rounds (benchmarks/common.interleaved_seconds).
 
     python benchmarks/vertex_normals.py [--sizes bunny bunny-sub2 bunny-sub3] [--rounds 11] [--out DIR]
@@ -133,6 +135,8 @@ VTK = "vtk vtkTriangleMeshPointNormals"
 OPEN3D = "open3d compute_vertex_normals (1 thread)"
 WARP = "warp CPU atomic-scatter kernel (1 thread)"
 BASE = "clnormals clusters, caller order"
+"""The default call (method "auto"), which takes the cluster layout in the
+standard meshes' file order (ring.prefers_ring: their faces join far ids)."""
 
 
 def device_only(queue, topology, vertices, weighting="area", method="clusters"):
@@ -207,18 +211,37 @@ def bench_mesh(name: str, queue, bandwidth_gbps: float, rounds: int) -> dict:
         "clnormals fused, shuffled mesh": (call(shuffled_vertices, topo_shuffled, method="fused"), None),
         "clnormals fused, reorder='rcm'": (call(vertices, topo_rcm, method="fused"), None),
         **{
-            f"clnormals clusters, reorder_mesh(method={method!r})'d": (call(*renumbered[method]), None)
+            f"clnormals clusters, reorder_mesh(method={method!r})'d": (
+                call(*renumbered[method], method="clusters"),
+                None,
+            )
             for method in clnormals.REORDER_METHODS
         },
+        "clnormals ring, caller order": (call(vertices, topo_file, method="ring"), None),
+        "clnormals ring, shuffled mesh": (call(shuffled_vertices, topo_shuffled, method="ring"), None),
+        **{
+            f"clnormals ring, reorder_mesh(method={method!r})'d": (call(*renumbered[method], method="ring"), None)
+            for method in clnormals.REORDER_METHODS
+        },
+        "clnormals auto, reorder_mesh(method='rcm')'d": (call(*renumbered["rcm"]), None),
         "clnormals fused, reorder_mesh(method='rcm')'d": (call(*renumbered["rcm"], method="fused"), None),
         "clnormals gather, caller order": (call(vertices, topo_file, method="gather"), None),
         "clnormals one-shot (raw faces, stream)": (call(vertices, faces), None),
         "  device only: clusters, caller order": (device_only(queue, topo_file, vertices), None),
         "  device only: fused, caller order": (device_only(queue, topo_file, vertices, method="fused"), None),
+        "  device only: ring, caller order": (device_only(queue, topo_file, vertices, method="ring"), None),
+        "  device only: ring, reorder_mesh(method='rcm')'d": (
+            device_only(queue, renumbered["rcm"][1], renumbered["rcm"][0], method="ring"),
+            None,
+        ),
     }
     for weighting in ("uniform", "angle", "max"):
         cases[f"clnormals clusters, caller order, {weighting}"] = (call(vertices, topo_file, weighting=weighting), None)
     cases["clnormals fused, caller order, angle"] = (call(vertices, topo_file, weighting="angle", method="fused"), None)
+    cases["clnormals ring, reorder_mesh(method='rcm')'d, angle"] = (
+        call(*renumbered["rcm"], weighting="angle", method="ring"),
+        None,
+    )
     cases.update(peers(vertices64, faces))
     calls = {case: (fn, rounds if n is None else min(n, rounds)) for case, (fn, n) in cases.items()}
     warm_ups = {case: _twice(fn) for case, (fn, _) in calls.items()}  # a Topology's layout comes with its 2nd call

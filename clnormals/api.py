@@ -130,9 +130,11 @@ def vertex_normals(
         scattered), "fused" (one kernel over per-vertex face pairs),
         "gather" (face kernel, then a CSR gather), "stream" (CPU devices:
         face streams summed into per-thread accumulators, no adjacency
-        built), or "auto" (default): for a Topology "clusters" from its
-        second call on, its first call a per-vertex kernel with the same
-        bits and no layout to build; for raw faces "stream" on a CPU device
+        built), or "auto" (default): for a Topology of 2**18 vertices or
+        more whose faces join near ids (as after ``reorder_mesh``) "ring",
+        for any other "clusters" from its second call on, its first call a
+        per-vertex kernel with the same bits and no layout to build; for raw
+        faces "stream" on a CPU device
         and "gather" elsewhere (a one-off call would not repay building an
         adjacency).  All compute the same definition (results differ in the
         last bits only); the same call on the same device always gives the

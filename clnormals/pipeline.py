@@ -116,11 +116,12 @@ class NormalsPipeline:
         or degrees in [0, 180] (corner normals, (F, 3, 3) per frame)
     rule : "cone" or "fan", with crease_angle
     method : vertex normals of a Topology on OpenCL only, as for
-        ``vertex_normals``: "auto" (default) or "clusters" (the Topology's
+        ``vertex_normals``: "auto" (default: "ring" or "clusters", as the
+        one-call API chooses for the Topology), "clusters" (the Topology's
         cluster layout, built at the first frame), "ring", "fused" or
-        "gather" (per-vertex layouts that need no build from positions); every other
-        pipeline takes "auto".  Each method gives the bits of the one-call
-        API with the same method
+        "gather" (per-vertex layouts that need no build from positions);
+        every other pipeline takes "auto".  Each method gives the bits of
+        the one-call API with the same method
     queue : pyopencl.CommandQueue, optional (default device otherwise); an
         in-order queue, which the pipeline uses for all its work
     backend : "opencl" (default) or "numpy" (the float64 specification,
@@ -156,7 +157,8 @@ class NormalsPipeline:
         self.rule = validate.rule(rule)
         self.crease_angle = None if crease_angle is None else validate.crease_angle(crease_angle)
         self.backend = validate.backend(backend)
-        self.method = _pipeline_method(validate.method(method), is_grid or self.crease_angle is not None)
+        fixed = is_grid or self.crease_angle is not None
+        self.method = _pipeline_method(validate.method(method), fixed, topology, self.backend)
         if is_grid:
             self.frame_shape, self.shape = topology.frame_shape, (*topology.shape, 3)
         else:
@@ -282,12 +284,19 @@ class NormalsPipeline:
         return out
 
 
-def _pipeline_method(method: str, fixed: bool) -> str:
-    """The method a pipeline runs: "clusters" for "auto"; ValueError for one
-    it cannot run (a grid's or corner normals' kernels have no choice; the
-    stream method reads raw faces, not a Topology)."""
+def _pipeline_method(method: str, fixed: bool, topology, backend: str) -> str:
+    """The method a pipeline runs: for "auto" the one the one-call API takes
+    on ``topology`` once its layouts are built ("ring" where the OpenCL
+    backend's ring.prefers_ring, else "clusters"; "clusters" on the numpy
+    backend, which has no methods); ValueError for one it cannot run (a
+    grid's or corner normals' kernels have no choice; the stream method
+    reads raw faces, not a Topology)."""
     if method == "auto":
-        return "clusters"
+        if fixed or backend != "opencl":
+            return "clusters"
+        from .backends.opencl.ring import prefers_ring
+
+        return "ring" if prefers_ring(topology) else "clusters"
     if fixed:
         raise ValueError(f"method applies to the vertex normals of a Topology only; found {method!r}")
     if method == "stream":

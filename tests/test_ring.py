@@ -131,3 +131,44 @@ def test_the_fullest_ring_it_holds(weighting, queue):
     assert listed.size == 0 and slots[0, 0] == slots[-1, 0]
     normals = clnormals.vertex_normals(vertices, topology, weighting=weighting, method="ring", queue=queue)
     assert_matches_reference(normals, vertices, faces, weighting)
+
+
+def grid_mesh(n: int):
+    """An n x n grid of vertices in row order (neighbours' ids near each
+    other), two triangles a cell."""
+    y, x = np.mgrid[0:n, 0:n].astype(np.float32)
+    vertices = np.stack([x.ravel(), y.ravel(), 0.1 * np.sin(0.3 * x.ravel()) * np.cos(0.2 * y.ravel())], axis=1)
+    index = np.arange(n * n).reshape(n, n)
+    quads = np.stack([index[:-1, :-1], index[:-1, 1:], index[1:, 1:], index[1:, :-1]], axis=-1).reshape(-1, 4)
+    faces = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]).astype(np.int32)
+    return np.ascontiguousarray(vertices, np.float32), faces
+
+
+def test_auto_prefers_the_ring_for_large_meshes_of_near_ids():
+    vertices, faces = grid_mesh(520)  # 270,400 vertices
+    assert ring.prefers_ring(clnormals.Topology(faces, len(vertices)))
+    assert not ring.prefers_ring(clnormals.Topology(faces, len(vertices), reorder="rcm"))
+    shuffle = np.random.default_rng(3).permutation(len(vertices))
+    assert not ring.prefers_ring(clnormals.Topology(shuffle[faces], len(vertices)))
+    small_vertices, small_faces = grid_mesh(300)  # 90,000 vertices
+    assert not ring.prefers_ring(clnormals.Topology(small_faces, len(small_vertices)))
+
+
+@pytest.mark.parametrize("weighting", ["area", "angle"])
+def test_auto_on_the_ring_gives_its_bits_in_calls_and_pipelines(weighting, queue, monkeypatch):
+    monkeypatch.setattr(ring, "AUTO_MIN_VERTICES", 1000)  # the rule, scaled to a small grid (rows 60 ids apart)
+    monkeypatch.setattr(ring, "AUTO_FAR_IDS", 256)
+    vertices, faces = grid_mesh(60)
+    topology = clnormals.Topology(faces, len(vertices))
+    expected = clnormals.vertex_normals(vertices, topology, weighting=weighting, method="ring", queue=queue)
+    assert_matches_reference(expected, vertices, faces, weighting)
+    clnormals.vertex_normals(vertices, topology, weighting=weighting, method="clusters", queue=queue)  # a layout built
+    for _ in range(3):  # and not taken by "auto", whose positions the cluster kernel would check
+        auto = clnormals.vertex_normals(vertices, topology, weighting=weighting, queue=queue)
+        assert np.array_equal(auto, expected)
+    with clnormals.NormalsPipeline(topology, weighting=weighting, queue=queue) as pipe:
+        assert pipe.method == "ring"
+        assert np.array_equal(pipe.compute(vertices), expected)
+    shuffle = np.random.default_rng(4).permutation(len(vertices))
+    scattered = clnormals.Topology(shuffle[faces], len(vertices))
+    assert clnormals.NormalsPipeline(scattered, queue=queue).method == "clusters"

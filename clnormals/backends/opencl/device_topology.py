@@ -40,6 +40,7 @@ class TopologyConstants:
         self._clusters: clusters.ClusterLayout | None = None
         self._ring: ring.RingLayout | None = None
         self._ring_lock = threading.Lock()  # not _lock: ring.build reads the constants
+        self._prefers_ring: bool | None = None
         self._automatic_calls = 0
 
     @property
@@ -78,6 +79,12 @@ class TopologyConstants:
             if self._ring is None:
                 self._ring = ring.build(queue, self)
             return self._ring
+
+    def prefers_ring(self) -> bool:
+        """For ``method="auto"``: ring.prefers_ring of the Topology, decided once."""
+        if self._prefers_ring is None:
+            self._prefers_ring = ring.prefers_ring(self.topology)
+        return self._prefers_ring
 
     def prefers_clusters(self) -> bool:
         """For ``method="auto"``: whether this call should use the cluster

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
+from ...topology import Topology
 from ...validate import WEIGHTINGS
 from . import buffers
 from .programs import kernels
@@ -27,6 +28,42 @@ RING_SLOTS = 8
 (the bunny subdivided 3x, renumbered by RCM) 8 slots measured 11.75 ms a
 call against 12.08 with 7; the bunny itself has 12% of its vertices on 7
 faces or more."""
+
+
+AUTO_MIN_VERTICES = 1 << 18
+"""The fewest vertices for which ``method="auto"`` takes the one-ring
+kernel (prefers_ring).  At the bunny (35k) it measured no faster host to
+host than the cluster layout (1.27 against 1.20 ms: its second kernel, for
+the listed vertices, costs another command), at 0.56M 4.62 against 5.85 ms
+renumbered by RCM and 5.67 against 6.10 in file order."""
+
+AUTO_FAR_IDS = 4096
+AUTO_FAR_SHARE = 0.1
+"""prefers_ring's test of near ids: fewer than AUTO_FAR_SHARE of the sampled
+faces' edges join vertices more than AUTO_FAR_IDS ids apart.  The bunny
+subdivided 3x (2.22M): after reorder_mesh RCM 0.000 of them, Morton 0.019,
+sorted along x 0.009 (the one-ring kernel 15.4 / 18.6 / 21.9 ms against the
+cluster layout's 21.3 / 19.6 / 26.4); in file order 0.55 (a tie, 20.9
+against 21.4) and shuffled 0.99 (57.6 against 32.0)."""
+
+AUTO_SAMPLE_FACES = 1 << 16
+"""How many faces prefers_ring samples, evenly spaced (a fixed choice: the
+same Topology always gives the same answer, so "auto" the same bits)."""
+
+
+def prefers_ring(topology: Topology) -> bool:
+    """For ``method="auto"``: whether ``topology``'s vertex normals run on the
+    one-ring layout rather than the cluster layout.  Only with at least
+    AUTO_MIN_VERTICES vertices, without internal reordering (whose passes to
+    and from the internal order cost more than the kernel saves: 40.8 ms at
+    2.22M against 21.1 for the cluster layout), and where the faces' vertex
+    ids are near each other (AUTO_FAR_SHARE).  A function of the Topology
+    alone."""
+    if topology.n_vertices < AUTO_MIN_VERTICES or topology.is_reordered or topology.n_faces == 0:
+        return False
+    faces = topology.faces[:: max(1, topology.n_faces // AUTO_SAMPLE_FACES)].astype(np.int64)
+    spans = np.abs(faces - np.roll(faces, 1, axis=1))
+    return float(np.mean(spans > AUTO_FAR_IDS)) < AUTO_FAR_SHARE
 
 
 @dataclass(frozen=True)

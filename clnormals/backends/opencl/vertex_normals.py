@@ -183,6 +183,8 @@ def vertex_normals_unchecked(
     layout = range_check.checkable_layout(topology, queue.context)
     if method not in ("auto", "clusters") or layout is None:
         return None
+    if method == "auto" and constants_of(topology, queue.context).prefers_ring():
+        return None  # "auto" runs the one-ring kernel on this Topology, whose positions the host checks
 
     def enqueue(workspace, positions, normals, wait_for):
         return enqueue_vertex_normals(
@@ -215,10 +217,11 @@ def vertex_normals(
     vertices : (V, 3) float32, validated, V == topology.n_vertices
     topology : Topology
     weighting : one of WEIGHTINGS
-    method : "clusters", "fused" or "gather"; "auto": "clusters" from the
-        second such call with ``topology`` on this context on (its layout is
-        built then), before that "rows", which gives the same bits without
-        a layout; "stream" is vertex_stream's
+    method : "clusters", "ring", "fused" or "gather"; "auto": "ring" where
+        ring.prefers_ring (a large Topology whose faces join near ids), else
+        "clusters" from the second such call with ``topology`` on this
+        context on (its layout is built then), before that "rows", which
+        gives the same bits without a layout; "stream" is vertex_stream's
     out : (V, 3) float32 C-contiguous array to write, validated; or None
 
     Returns
@@ -231,7 +234,10 @@ def vertex_normals(
         return result
     constants = constants_of(topology, queue.context)
     if method == "auto":
-        method = "clusters" if constants.prefers_clusters() else "rows"
+        if constants.prefers_ring():
+            method = "ring"
+        else:
+            method = "clusters" if constants.prefers_clusters() else "rows"
     if method == "clusters":
         constants.build_clusters(queue, vertices, weighting)
 
