@@ -158,7 +158,7 @@ class NormalsPipeline:
         self.crease_angle = None if crease_angle is None else validate.crease_angle(crease_angle)
         self.backend = validate.backend(backend)
         fixed = is_grid or self.crease_angle is not None
-        self.method = _pipeline_method(validate.method(method), fixed, topology, self.backend)
+        self.method = _pipeline_method(validate.method(method), fixed, topology, self.weighting, self.backend)
         if is_grid:
             self.frame_shape, self.shape = topology.frame_shape, (*topology.shape, 3)
         else:
@@ -284,7 +284,7 @@ class NormalsPipeline:
         return out
 
 
-def _pipeline_method(method: str, fixed: bool, topology, backend: str) -> str:
+def _pipeline_method(method: str, fixed: bool, topology, weighting: str, backend: str) -> str:
     """The method a pipeline runs: for "auto" the one the one-call API takes
     on ``topology`` once its layouts are built ("ring" where the OpenCL
     backend's ring.prefers_ring, else "clusters"; "clusters" on the numpy
@@ -296,7 +296,7 @@ def _pipeline_method(method: str, fixed: bool, topology, backend: str) -> str:
             return "clusters"
         from .backends.opencl.ring import prefers_ring
 
-        return "ring" if prefers_ring(topology) else "clusters"
+        return "ring" if prefers_ring(topology, weighting) else "clusters"
     if fixed:
         raise ValueError(f"method applies to the vertex normals of a Topology only; found {method!r}")
     if method == "stream":

@@ -146,15 +146,18 @@ def grid_mesh(n: int):
 
 def test_auto_prefers_the_ring_for_large_meshes_of_near_ids():
     vertices, faces = grid_mesh(520)  # 270,400 vertices
-    assert ring.prefers_ring(clnormals.Topology(faces, len(vertices)))
-    assert not ring.prefers_ring(clnormals.Topology(faces, len(vertices), reorder="rcm"))
+    topology = clnormals.Topology(faces, len(vertices))
+    assert [ring.prefers_ring(topology, w) for w in clnormals.WEIGHTINGS] == [
+        w in ("uniform", "area") for w in clnormals.WEIGHTINGS
+    ]
+    assert not ring.prefers_ring(clnormals.Topology(faces, len(vertices), reorder="rcm"), "area")
     shuffle = np.random.default_rng(3).permutation(len(vertices))
-    assert not ring.prefers_ring(clnormals.Topology(shuffle[faces], len(vertices)))
+    assert not ring.prefers_ring(clnormals.Topology(shuffle[faces], len(vertices)), "area")
     small_vertices, small_faces = grid_mesh(300)  # 90,000 vertices
-    assert not ring.prefers_ring(clnormals.Topology(small_faces, len(small_vertices)))
+    assert not ring.prefers_ring(clnormals.Topology(small_faces, len(small_vertices)), "area")
 
 
-@pytest.mark.parametrize("weighting", ["area", "angle"])
+@pytest.mark.parametrize("weighting", ["area", "uniform"])
 def test_auto_on_the_ring_gives_its_bits_in_calls_and_pipelines(weighting, queue, monkeypatch):
     monkeypatch.setattr(ring, "AUTO_MIN_VERTICES", 1000)  # the rule, scaled to a small grid (rows 60 ids apart)
     monkeypatch.setattr(ring, "AUTO_FAR_IDS", 256)
@@ -171,4 +174,7 @@ def test_auto_on_the_ring_gives_its_bits_in_calls_and_pipelines(weighting, queue
         assert np.array_equal(pipe.compute(vertices), expected)
     shuffle = np.random.default_rng(4).permutation(len(vertices))
     scattered = clnormals.Topology(shuffle[faces], len(vertices))
-    assert clnormals.NormalsPipeline(scattered, queue=queue).method == "clusters"
+    assert clnormals.NormalsPipeline(scattered, weighting=weighting, queue=queue).method == "clusters"
+    assert clnormals.NormalsPipeline(topology, weighting="angle", queue=queue).method == "clusters"
+    clusters_bits = clnormals.vertex_normals(vertices, topology, weighting="angle", method="clusters", queue=queue)
+    assert np.array_equal(clnormals.vertex_normals(vertices, topology, weighting="angle", queue=queue), clusters_bits)

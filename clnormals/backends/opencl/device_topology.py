@@ -40,7 +40,7 @@ class TopologyConstants:
         self._clusters: clusters.ClusterLayout | None = None
         self._ring: ring.RingLayout | None = None
         self._ring_lock = threading.Lock()  # not _lock: ring.build reads the constants
-        self._prefers_ring: bool | None = None
+        self._near_ids: bool | None = None
         self._automatic_calls = 0
 
     @property
@@ -80,11 +80,14 @@ class TopologyConstants:
                 self._ring = ring.build(queue, self)
             return self._ring
 
-    def prefers_ring(self) -> bool:
-        """For ``method="auto"``: ring.prefers_ring of the Topology, decided once."""
-        if self._prefers_ring is None:
-            self._prefers_ring = ring.prefers_ring(self.topology)
-        return self._prefers_ring
+    def prefers_ring(self, weighting: str) -> bool:
+        """For ``method="auto"``: ring.prefers_ring of the Topology, its test
+        of the Topology made once."""
+        if weighting not in ring.AUTO_WEIGHTINGS:
+            return False
+        if self._near_ids is None:
+            self._near_ids = ring.has_near_ids(self.topology)
+        return self._near_ids
 
     def prefers_clusters(self) -> bool:
         """For ``method="auto"``: whether this call should use the cluster

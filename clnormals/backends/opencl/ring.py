@@ -4,11 +4,12 @@
 The one-ring layout is RING_SLOTS neighbour ids a vertex, column-major,
 built once per Topology and context from its CSR by one device pass
 (ring_build); the vertices it cannot hold are listed and summed from the
-CSR by a second kernel.  Per call: one kernel, 32 B of ids a vertex, each
-neighbour's point read once.  It reads the positions by vertex id, so it
-is fast where neighbours have near ids (a mesh renumbered by
-``reorder_mesh``, a small mesh whose points stay in cache) and slow where
-they lie far apart (docs/performance.md, "The one-ring kernel").
+CSR by a second kernel.  Per call: one kernel (two with listed vertices),
+32 B of ids a vertex, each neighbour's point read once.  It reads the
+positions by vertex id, so it is fast where neighbours have near ids (a
+mesh renumbered by ``reorder_mesh``) and slow where they lie far apart
+(docs/performance.md, "The one-ring kernel"); ``prefers_ring`` is the rule
+by which ``method="auto"`` takes it.
 """
 
 from __future__ import annotations
@@ -46,19 +47,32 @@ sorted along x 0.009 (the one-ring kernel 15.4 / 18.6 / 21.9 ms against the
 cluster layout's 21.3 / 19.6 / 26.4); in file order 0.55 (a tie, 20.9
 against 21.4) and shuffled 0.99 (57.6 against 32.0)."""
 
+AUTO_WEIGHTINGS = ("uniform", "area")
+"""The weightings for which ``method="auto"`` takes the one-ring kernel.
+At 2.22M after reorder_mesh RCM, paired (11 rounds): area 14.45 ms against
+the cluster layout's 20.12, uniform 18.45 against 20.31 (faster in every
+round), max 22.55 against 22.84 (55%), angle 27.58 against 26.24 (in none):
+the weighted corners' arithmetic, once a corner here, outweighs the ids."""
+
 AUTO_SAMPLE_FACES = 1 << 16
 """How many faces prefers_ring samples, evenly spaced (a fixed choice: the
 same Topology always gives the same answer, so "auto" the same bits)."""
 
 
-def prefers_ring(topology: Topology) -> bool:
-    """For ``method="auto"``: whether ``topology``'s vertex normals run on the
-    one-ring layout rather than the cluster layout.  Only with at least
-    AUTO_MIN_VERTICES vertices, without internal reordering (whose passes to
-    and from the internal order cost more than the kernel saves: 40.8 ms at
-    2.22M against 21.1 for the cluster layout), and where the faces' vertex
-    ids are near each other (AUTO_FAR_SHARE).  A function of the Topology
-    alone."""
+def prefers_ring(topology: Topology, weighting: str) -> bool:
+    """For ``method="auto"``: whether ``topology``'s vertex normals with
+    ``weighting`` run on the one-ring layout rather than the cluster layout.
+    Only for AUTO_WEIGHTINGS, with at least AUTO_MIN_VERTICES vertices,
+    without internal reordering (whose passes to and from the internal order
+    cost more than the kernel saves: 40.8 ms at 2.22M against 21.1 for the
+    cluster layout), and where the faces' vertex ids are near each other
+    (has_near_ids).  A function of the Topology and the weighting alone."""
+    return weighting in AUTO_WEIGHTINGS and has_near_ids(topology)
+
+
+def has_near_ids(topology: Topology) -> bool:
+    """prefers_ring's test of the Topology: at least AUTO_MIN_VERTICES
+    vertices, no internal reordering, and AUTO_FAR_SHARE."""
     if topology.n_vertices < AUTO_MIN_VERTICES or topology.is_reordered or topology.n_faces == 0:
         return False
     faces = topology.faces[:: max(1, topology.n_faces // AUTO_SAMPLE_FACES)].astype(np.int64)

@@ -183,7 +183,7 @@ def vertex_normals_unchecked(
     layout = range_check.checkable_layout(topology, queue.context)
     if method not in ("auto", "clusters") or layout is None:
         return None
-    if method == "auto" and constants_of(topology, queue.context).prefers_ring():
+    if method == "auto" and constants_of(topology, queue.context).prefers_ring(weighting):
         return None  # "auto" runs the one-ring kernel on this Topology, whose positions the host checks
 
     def enqueue(workspace, positions, normals, wait_for):
@@ -218,7 +218,8 @@ def vertex_normals(
     topology : Topology
     weighting : one of WEIGHTINGS
     method : "clusters", "ring", "fused" or "gather"; "auto": "ring" where
-        ring.prefers_ring (a large Topology whose faces join near ids), else
+        ring.prefers_ring (area or uniform weighting on a large Topology
+        whose faces join near ids), else
         "clusters" from the second such call with ``topology`` on this
         context on (its layout is built then), before that "rows", which
         gives the same bits without a layout; "stream" is vertex_stream's
@@ -234,7 +235,7 @@ def vertex_normals(
         return result
     constants = constants_of(topology, queue.context)
     if method == "auto":
-        if constants.prefers_ring():
+        if constants.prefers_ring(weighting):
             method = "ring"
         else:
             method = "clusters" if constants.prefers_clusters() else "rows"
