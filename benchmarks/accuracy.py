@@ -19,7 +19,15 @@ try:
 except ImportError:
     from common import SHARED_MESHES
 
-LAYOUTS = [("clusters", None), ("clusters", "rcm"), ("fused", None), ("fused", "rcm"), ("gather", None)]
+LAYOUTS = [
+    ("clusters", None),
+    ("clusters", "rcm"),
+    ("ring", None),
+    ("ring", "rcm"),
+    ("fused", None),
+    ("fused", "rcm"),
+    ("gather", None),
+]
 
 
 def meshes():

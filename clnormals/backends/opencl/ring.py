@@ -8,7 +8,7 @@ CSR by a second kernel.  Per call: one kernel (two with listed vertices),
 32 B of ids a vertex, each neighbour's point read once.  It reads the
 positions by vertex id, so it is fast where neighbours have near ids (a
 mesh renumbered by ``reorder_mesh``) and slow where they lie far apart
-(docs/performance.md, "The one-ring kernel"); ``prefers_ring`` is the rule
+(docs/performance.md, Vertex normals, "Fourteenth session"); ``prefers_ring`` is the rule
 by which ``method="auto"`` takes it.
 """
 
