@@ -15,6 +15,9 @@ kernel time), normals back to host numpy:
 * the same with ``method="fused"`` (the per-vertex layout the cluster
   layout replaced), single calls and ``map``: what the cluster layout gains
   in a pipeline against what it gains in one call, in the same run;
+* the mesh renumbered once by ``reorder_mesh``, where ``"auto"`` takes the
+  one-ring kernel from 2**18 vertices, single calls and ``map``, against
+  ``method="clusters"`` on the same mesh;
 * the numpy reference and trimesh, recomputed per frame (a few frames).
 
 Frames/s are medians over --reps runs.  Writes ``pipeline.json`` and
@@ -46,6 +49,7 @@ except ImportError:
 
 
 FUSED = "method='fused': "
+RENUMBERED = "after reorder_mesh: "
 
 
 class Deformation:
@@ -246,6 +250,22 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
 
     corner_pipe = clnormals.NormalsPipeline(topology, crease_angle=30.0, queue=queue)
 
+    # the mesh renumbered once by reorder_mesh: "auto" takes the one-ring kernel there from 2**18
+    # vertices (area weighting), against the cluster layout on the same mesh, per call and in map
+    _, renumbered_faces, order = clnormals.reorder_mesh(base, faces)
+    renumbered_topology = clnormals.Topology(renumbered_faces, len(base))
+    renumbered = [np.ascontiguousarray(frame[order]) for frame in precomputed]
+    renumbered_pipe = clnormals.NormalsPipeline(renumbered_topology, queue=queue)
+    renumbered_clusters_pipe = clnormals.NormalsPipeline(renumbered_topology, method="clusters", queue=queue)
+
+    def renumbered_synchronous(n, method="auto"):
+        for t in range(n):
+            clnormals.vertex_normals(renumbered[t], renumbered_topology, queue=queue, method=method)
+
+    def renumbered_pipelined(n, pipe=renumbered_pipe):
+        for _ in pipe.map(renumbered[:n]):
+            pass
+
     def corners_pipelined_precomputed(n):
         for _ in corner_pipe.map(precomputed[:n]):
             pass
@@ -273,6 +293,16 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
         FUSED + "NormalsPipeline.map: host work overlapped": (fused_pipelined, n_frames),
         FUSED + "synchronous, frames precomputed (normals only)": (fused_synchronous_precomputed, n_frames),
         FUSED + "NormalsPipeline.map, frames precomputed (normals only)": (fused_pipelined_precomputed, n_frames),
+        RENUMBERED + "synchronous, frames precomputed": (renumbered_synchronous, n_frames),
+        RENUMBERED + "NormalsPipeline.map, frames precomputed": (renumbered_pipelined, n_frames),
+        RENUMBERED + "method='clusters', synchronous, frames precomputed": (
+            lambda n: renumbered_synchronous(n, "clusters"),
+            n_frames,
+        ),
+        RENUMBERED + "method='clusters', NormalsPipeline.map, frames precomputed": (
+            lambda n: renumbered_pipelined(n, renumbered_clusters_pipe),
+            n_frames,
+        ),
         "trimesh vertex_normals recomputed (with host work)": (trimesh_recomputed, slow_frames),
         "numpy reference (with host work)": (numpy_reference, slow_frames),
     }
@@ -282,9 +312,8 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
     for case, rate in measured.items():
         result["rows"].append({"case": case, **rate})
         print(f"  {case:72s} {rate['median_fps']:8.2f} frames/s (best {rate['best_fps']:.2f}, {rate['frames']} frames)")
-    pipe.close()
-    fused_pipe.close()
-    corner_pipe.close()
+    for finished in (pipe, fused_pipe, corner_pipe, renumbered_pipe, renumbered_clusters_pipe):
+        finished.close()
     rate = {row["case"]: row["median_fps"] for row in result["rows"]}
     sync = rate["synchronous: host work, then pipe.compute (waits)"]
     sync_api = rate["synchronous: host work, then vertex_normals"]
@@ -301,6 +330,11 @@ def bench_mesh(name: str, n_frames: int, reps: int, out: Path) -> dict:
         gain = rate[case] / rate[FUSED + case]
         result[f"clusters / fused: {case}"] = gain
         print(f"  clusters over fused, {case}: {gain:.2f}x")
+    result["renumbered pipeline method"] = renumbered_pipe.method
+    for case in ("synchronous, frames precomputed", "NormalsPipeline.map, frames precomputed"):
+        gain = rate[RENUMBERED + case] / rate[RENUMBERED + "method='clusters', " + case]
+        result[f"renumbered, auto ({renumbered_pipe.method}) / clusters: {case}"] = gain
+        print(f"  renumbered, auto ({renumbered_pipe.method}) over the cluster layout, {case}: {gain:.2f}x")
     result["timeline"] = timeline(deform, topology, 12, out / f"pipeline_timeline_{label}.png")
     result["timeline_no_copy"] = timeline(
         deform, topology, 12, out / f"pipeline_timeline_{label}_no_copy.png", copy=False
