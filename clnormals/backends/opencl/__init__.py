@@ -32,9 +32,10 @@ class OpenCL:
 
     def vertex_normals(self, vertices, topology, weighting="area", *, method="auto", out=None) -> np.ndarray:
         """``topology``: a Topology, or raw (F, 3) int32/int64 faces (range
-        checked here).  "auto": for a Topology "rows" on its first call and
-        "clusters" after (vertex_normals.vertex_normals); for raw faces
-        "stream" where the device runs it (a CPU), else "gather"."""
+        checked here).  "auto": for a Topology "ring" where ring.prefers_ring,
+        else "rows" on its first call and "clusters" after
+        (vertex_normals.vertex_normals); for raw faces "stream" where the
+        device runs it (a CPU), else "gather"."""
         raw = not isinstance(topology, Topology)
         if method == "auto" and raw:
             method = "stream" if vertex_stream.stream_count(self.queue.device, vertices.shape[0]) else "gather"

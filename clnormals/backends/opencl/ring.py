@@ -8,8 +8,8 @@ CSR by a second kernel.  Per call: one kernel (two with listed vertices),
 32 B of ids a vertex, each neighbour's point read once.  It reads the
 positions by vertex id, so it is fast where neighbours have near ids (a
 mesh renumbered by ``reorder_mesh``) and slow where they lie far apart
-(docs/performance.md, Vertex normals, "Fourteenth session"); ``prefers_ring`` is the rule
-by which ``method="auto"`` takes it.
+(docs/performance.md, Vertex normals, "Fourteenth session").
+``prefers_ring`` is the rule by which ``method="auto"`` takes it.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ from .programs import kernels
 RING_SLOTS = 8
 """Neighbour ids a vertex (a fan of up to 7 faces).  At 2.22M vertices
 (the bunny subdivided 3x, renumbered by RCM) 8 slots measured 11.75 ms a
-call against 12.08 with 7; the bunny itself has 12% of its vertices on 7
-faces or more."""
+call against 12.08 with 7.  On the bunny itself 12% of the vertices have 7
+faces or more; with 8 slots 324 of 34,834 are listed."""
 
 
 AUTO_MIN_VERTICES = 1 << 18

@@ -170,7 +170,9 @@ def vertex_normals_unchecked(
     before the kernels (docs/performance.md, "The range check on the device").
 
     Runs only where ``method`` is "clusters" or "auto" and
-    range_check.checkable_layout gives a layout; returns None otherwise.
+    range_check.checkable_layout gives a layout, and not for an "auto" that
+    takes the one-ring kernel (TopologyConstants.prefers_ring); returns None
+    otherwise.
     Also returns None, with ``out`` written, where a position is not finite
     or the largest is outside validate.SAFE_MAGNITUDE: the caller then
     validates them as usual (and raises, or scales them and calls
