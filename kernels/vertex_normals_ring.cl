@@ -33,6 +33,7 @@
  *          listed   (V,) uchar, 1 where vertex_normals_ring_listed sums v
  * The fan starts at the face no other face precedes (an open fan), else at
  * v's first corner in CSR order (a closed one).
+ * Precondition: offsets[V] == 3F (the CSR of every corner).
  */
 __kernel void ring_build(__global const int *offsets,
                          __global const int *corners,
@@ -42,52 +43,72 @@ __kernel void ring_build(__global const int *offsets,
                          __global uchar *listed,
                          const int n_vertices)
 {
-    int v = get_global_id(0);
-    if (v >= n_vertices)
-        return;
+    /* every loop has a fixed count and is unrolled, private arrays are
+     * indexed only by its counters, and min and max are selects (PoCL 3.0
+     * calls them out of line), so that PoCL vectorizes across work-items:
+     * 45-51 ms at 2.22M vertices, against 112-115 with loops over the
+     * degree and a walk by face index.  No early return: ids past the end
+     * redo the last vertex and store the same values there. */
+    int id = get_global_id(0);
+    int v = id < n_vertices ? id : n_vertices - 1;
     int first = offsets[v];
     int degree = offsets[v + 1] - first;
-    int ahead[CLN_RING - 1], behind[CLN_RING - 1]; /* each face (v, ahead, behind), winding kept */
+    int last_corner = offsets[n_vertices] - 1;
+    last_corner = last_corner > 0 ? last_corner : 0; /* with no face, the 16-byte placeholder's first */
     bool regular = degree <= CLN_RING - 1;
-    int n = regular ? degree : 0;
-    for (int i = 0; i < n; ++i) {
-        int corner = corners[first + i];
+    /* each face (v, ahead, behind), winding kept; past the degree, values
+     * that match nothing (negative, each its own) */
+    int ahead[CLN_RING - 1], behind[CLN_RING - 1];
+#pragma unroll
+    for (int i = 0; i < CLN_RING - 1; ++i) {
+        bool face = i < degree;
+        int corner = face ? corners[first + i < last_corner ? first + i : last_corner] : 0;
         int base = corner - corner % 3;
-        ahead[i] = faces[base + (corner + 1) % 3];
-        behind[i] = faces[base + (corner + 2) % 3];
-        regular &= ahead[i] != v && behind[i] != v && ahead[i] != behind[i];
+        int a = faces[base + (corner + 1) % 3], b = faces[base + (corner + 2) % 3];
+        regular &= !face || (a != v && b != v && a != b);
+        ahead[i] = face ? a : -1 - i;
+        behind[i] = face ? b : -CLN_RING - 1 - i;
     }
     /* one fan: no neighbour ahead of two faces or behind two, and at most
      * one face that no face precedes (face j precedes i where behind[j] == ahead[i]) */
-    int start = 0, starts = 0;
-    for (int i = 0; i < n; ++i) {
+    int starts = 0, start_ahead = ahead[0], start_behind = behind[0];
+#pragma unroll
+    for (int i = CLN_RING - 2; i >= 0; --i) {
         bool preceded = false;
-        for (int j = 0; j < n; ++j) {
+#pragma unroll
+        for (int j = 0; j < CLN_RING - 1; ++j) {
             regular &= j == i || (ahead[j] != ahead[i] && behind[j] != behind[i]);
             preceded |= behind[j] == ahead[i];
         }
-        start = !preceded && starts == 0 ? i : start;
-        starts += !preceded;
+        bool opens = i < degree && !preceded;
+        starts += opens;
+        start_ahead = opens ? ahead[i] : start_ahead; /* the lowest such face, by the descending loop */
+        start_behind = opens ? behind[i] : start_behind;
     }
     regular &= starts <= 1;
     int slot[CLN_RING];
-    for (int s = 0; s < CLN_RING; ++s)
-        slot[s] = v;
-    if (regular && n > 0) {
-        int face = start;
-        slot[0] = ahead[face];
-        for (int t = 1; t <= n; ++t) {
-            slot[t] = behind[face];
-            if (t < n) {
-                int next = -1;
-                for (int j = 0; j < n; ++j)
-                    next = ahead[j] == behind[face] ? j : next;
-                regular &= next >= 0 && next != start; /* a fan that ends early, or a second one */
-                face = next >= 0 ? next : face;
-            }
+    slot[0] = degree > 0 ? start_ahead : v;
+    int current = start_behind; /* the neighbour behind the face reached */
+    int closing = v;            /* the fan's last neighbour, slot[degree] */
+#pragma unroll
+    for (int t = 1; t < CLN_RING; ++t) {
+        slot[t] = t <= degree ? current : v;
+        closing = t == degree ? current : closing;
+        int next = current;
+        bool found = false;
+#pragma unroll
+        for (int j = 0; j < CLN_RING - 1; ++j) {
+            bool follows = ahead[j] == current;
+            found |= follows;
+            next = follows ? behind[j] : next;
         }
-        regular &= starts == 1 || behind[face] == ahead[start]; /* a closed fan closes on its start */
+        /* a fan that ends early, or comes back to its start before its last face */
+        regular &= t >= degree || (found && current != start_ahead);
+        current = next;
     }
+    /* a closed fan closes on its start: its last neighbour is its first */
+    regular &= degree == 0 || starts == 1 || closing == start_ahead;
+#pragma unroll
     for (int s = 0; s < CLN_RING; ++s)
         ring[s * n_vertices + v] = regular ? slot[s] : v;
     listed[v] = !regular && degree > 0;
