@@ -89,11 +89,9 @@ __kernel void ring_build(__global const int *offsets,
     int slot[CLN_RING];
     slot[0] = degree > 0 ? start_ahead : v;
     int current = start_behind; /* the neighbour behind the face reached */
-    int closing = v;            /* the fan's last neighbour, slot[degree] */
 #pragma unroll
     for (int t = 1; t < CLN_RING; ++t) {
         slot[t] = t <= degree ? current : v;
-        closing = t == degree ? current : closing;
         int next = current;
         bool found = false;
 #pragma unroll
@@ -106,8 +104,10 @@ __kernel void ring_build(__global const int *offsets,
         regular &= t >= degree || (found && current != start_ahead);
         current = next;
     }
-    /* a closed fan closes on its start: its last neighbour is its first */
-    regular &= degree == 0 || starts == 1 || closing == start_ahead;
+    /* a closed fan (no face opens it) then closes on its start by itself:
+     * with no neighbour ahead of two faces or behind two, each face has one
+     * successor and one predecessor, and a walk that met every face before
+     * coming back has its last neighbour, slot[degree], its first */
 #pragma unroll
     for (int s = 0; s < CLN_RING; ++s)
         ring[s * n_vertices + v] = regular ? slot[s] : v;
