@@ -157,8 +157,7 @@ class NormalsPipeline:
         self.rule = validate.rule(rule)
         self.crease_angle = None if crease_angle is None else validate.crease_angle(crease_angle)
         self.backend = validate.backend(backend)
-        fixed = is_grid or self.crease_angle is not None
-        self.method = _pipeline_method(validate.method(method), fixed, topology, self.weighting, self.backend)
+        self.method = _pipeline_method(validate.method(method), is_grid or self.crease_angle is not None)
         if is_grid:
             self.frame_shape, self.shape = topology.frame_shape, (*topology.shape, 3)
         else:
@@ -168,11 +167,13 @@ class NormalsPipeline:
         if self.backend == "numpy":
             self._frames = _Immediate(topology, self.frame_shape, self.shape, **options)
             self.queue = None
+            self.method = "clusters" if self.method == "auto" else self.method  # no methods here
         else:
             from .backends.opencl.pipeline import Frames
 
             self._frames = Frames(topology, self.frame_shape, self.shape, queue=queue, method=self.method, **options)
             self.queue = self._frames.queue
+            self.method = self._frames.method
         self._closed = False
         self._lock = threading.Lock()  # one frame enqueued at a time: the slots are used in turn
         # build the programs and upload the topology now, not in the first frame (a frame of zeros
@@ -284,19 +285,15 @@ class NormalsPipeline:
         return out
 
 
-def _pipeline_method(method: str, fixed: bool, topology, weighting: str, backend: str) -> str:
-    """The method a pipeline runs: for "auto" the one the one-call API takes
-    on ``topology`` once its layouts are built ("ring" where the OpenCL
-    backend's ring.prefers_ring, else "clusters"; "clusters" on the numpy
-    backend, which has no methods); ValueError for one it cannot run (a
-    grid's or corner normals' kernels have no choice; the stream method
-    reads raw faces, not a Topology)."""
+def _pipeline_method(method: str, fixed: bool) -> str:
+    """The method a pipeline runs: "auto" for the OpenCL frames to resolve
+    as the one-call API does once its layouts are built ("ring" or
+    "clusters"; backends.opencl.pipeline.Frames), or "clusters" where
+    nothing is chosen (a grid's or corner normals' kernels have no choice);
+    ValueError for one it cannot run (the stream method reads raw faces,
+    not a Topology)."""
     if method == "auto":
-        if fixed or backend != "opencl":
-            return "clusters"
-        from .backends.opencl.ring import prefers_ring
-
-        return "ring" if prefers_ring(topology, weighting) else "clusters"
+        return "clusters" if fixed else "auto"
     if fixed:
         raise ValueError(f"method applies to the vertex normals of a Topology only; found {method!r}")
     if method == "stream":

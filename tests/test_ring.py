@@ -144,23 +144,45 @@ def grid_mesh(n: int):
     return np.ascontiguousarray(vertices, np.float32), faces
 
 
+class _Device:
+    """What measured_fast_on reads of a device."""
+
+    def __init__(self, version: str, kind=cl.device_type.CPU):
+        self.type = kind
+        self.platform = type("Platform", (), {"version": version})()
+
+
+PYPI_POCL = "OpenCL 3.0 PoCL 3.0-rc2  Linux, Release, RELOC, LLVM 14.0.6, SLEEF, DISTRO, POCL_DEBUG"
+DEBIAN_POCL = "OpenCL 3.0 PoCL 3.1+debian  Linux, None+Asserts, RELOC, SPIR, LLVM 15.0.6, SLEEF, DISTRO, POCL_DEBUG"
+
+
+def test_the_devices_the_ring_was_measured_fast_on():
+    assert ring.measured_fast_on(_Device(PYPI_POCL))
+    assert not ring.measured_fast_on(_Device(DEBIAN_POCL))
+    assert not ring.measured_fast_on(_Device(PYPI_POCL, cl.device_type.GPU))
+    assert not ring.measured_fast_on(_Device("OpenCL 3.0 CUDA 12.4.131"))
+
+
 def test_auto_prefers_the_ring_for_large_meshes_of_near_ids():
+    fast, slow = _Device(PYPI_POCL), _Device(DEBIAN_POCL)
     vertices, faces = grid_mesh(520)  # 270,400 vertices
     topology = clnormals.Topology(faces, len(vertices))
-    assert [ring.prefers_ring(topology, w) for w in clnormals.WEIGHTINGS] == [
+    assert [ring.prefers_ring(topology, w, fast) for w in clnormals.WEIGHTINGS] == [
         w in ("uniform", "area") for w in clnormals.WEIGHTINGS
     ]
-    assert not ring.prefers_ring(clnormals.Topology(faces, len(vertices), reorder="rcm"), "area")
+    assert not ring.prefers_ring(topology, "area", slow)
+    assert not ring.prefers_ring(clnormals.Topology(faces, len(vertices), reorder="rcm"), "area", fast)
     shuffle = np.random.default_rng(3).permutation(len(vertices))
-    assert not ring.prefers_ring(clnormals.Topology(shuffle[faces], len(vertices)), "area")
+    assert not ring.prefers_ring(clnormals.Topology(shuffle[faces], len(vertices)), "area", fast)
     small_vertices, small_faces = grid_mesh(300)  # 90,000 vertices
-    assert not ring.prefers_ring(clnormals.Topology(small_faces, len(small_vertices)), "area")
+    assert not ring.prefers_ring(clnormals.Topology(small_faces, len(small_vertices)), "area", fast)
 
 
 @pytest.mark.parametrize("weighting", ["area", "uniform"])
 def test_auto_on_the_ring_gives_its_bits_in_calls_and_pipelines(weighting, queue, monkeypatch):
     monkeypatch.setattr(ring, "AUTO_MIN_VERTICES", 1000)  # the rule, scaled to a small grid (rows 60 ids apart)
     monkeypatch.setattr(ring, "AUTO_FAR_IDS", 256)
+    monkeypatch.setattr(ring, "measured_fast_on", lambda device: True)  # whatever device runs the tests
     vertices, faces = grid_mesh(60)
     topology = clnormals.Topology(faces, len(vertices))
     expected = clnormals.vertex_normals(vertices, topology, weighting=weighting, method="ring", queue=queue)
@@ -178,3 +200,17 @@ def test_auto_on_the_ring_gives_its_bits_in_calls_and_pipelines(weighting, queue
     assert clnormals.NormalsPipeline(topology, weighting="angle", queue=queue).method == "clusters"
     clusters_bits = clnormals.vertex_normals(vertices, topology, weighting="angle", method="clusters", queue=queue)
     assert np.array_equal(clnormals.vertex_normals(vertices, topology, weighting="angle", queue=queue), clusters_bits)
+
+
+def test_auto_keeps_the_cluster_layout_on_other_devices(queue, monkeypatch):
+    monkeypatch.setattr(ring, "AUTO_MIN_VERTICES", 1000)
+    monkeypatch.setattr(ring, "AUTO_FAR_IDS", 256)
+    monkeypatch.setattr(ring, "measured_fast_on", lambda device: False)
+    vertices, faces = grid_mesh(60)
+    topology = clnormals.Topology(faces, len(vertices))
+    expected = clnormals.vertex_normals(vertices, topology, method="clusters", queue=queue)
+    for _ in range(3):
+        assert np.array_equal(clnormals.vertex_normals(vertices, topology, queue=queue), expected)
+    with clnormals.NormalsPipeline(topology, queue=queue) as pipe:
+        assert pipe.method == "clusters"
+        assert np.array_equal(pipe.compute(vertices), expected)

@@ -81,9 +81,9 @@ class TopologyConstants:
             return self._ring
 
     def prefers_ring(self, weighting: str) -> bool:
-        """For ``method="auto"``: ring.prefers_ring of the Topology, its test
-        of the Topology made once."""
-        if weighting not in ring.AUTO_WEIGHTINGS:
+        """For ``method="auto"``: ring.prefers_ring of the Topology on this
+        context's device, its test of the Topology made once."""
+        if weighting not in ring.AUTO_WEIGHTINGS or not ring.measured_fast_on(self.context.devices[0]):
             return False
         if self._near_ids is None:
             self._near_ids = ring.has_near_ids(self.topology)

@@ -57,7 +57,8 @@ class Frames:
     topology : Topology or Grid
     frame_shape, shape : a frame's and a result's shape
     options : weighting, crease_angle (None: vertex normals), rule, method
-        ("clusters", "fused" or "gather": how vertex normals are computed); validated
+        ("auto", "clusters", "ring", "fused" or "gather": how vertex normals
+        are computed; "auto" resolved here, into ``method``); validated
     queue : in-order pyopencl.CommandQueue, or None for the default one
     """
 
@@ -66,11 +67,14 @@ class Frames:
         if self.queue.properties & cl.command_queue_properties.OUT_OF_ORDER_EXEC_MODE_ENABLE:
             raise ValueError("queue must be in-order: the pipeline orders its frames by the queue")
         self.topology, self.frame_shape, self.shape = topology, frame_shape, shape
-        self.weighting, self.crease_angle, self.rule, self.method = weighting, crease_angle, rule, method
+        self.weighting, self.crease_angle, self.rule = weighting, crease_angle, rule
         self.spacing = topology.spacing if isinstance(topology, Grid) else None
         # the topology's constants are shared with every other caller; the
         # workspace (scratch) is this pipeline's own
         self.workspace = None if isinstance(topology, Grid) else Workspace(constants_of(topology, self.queue.context))
+        if method == "auto":  # as the one-call API resolves it once the layouts are built
+            method = "ring" if self.workspace.constants.prefers_ring(weighting) else "clusters"
+        self.method = method
         self.zero_copy = buffers.shares_host_memory(self.queue.device)
         staging_shape = frame_shape if topology.n_vertices else (1, 3)
         self.slots = [_Slot(self.queue, staging_shape, self.zero_copy) for _ in range(2)]

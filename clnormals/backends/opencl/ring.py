@@ -14,6 +14,7 @@ mesh renumbered by ``reorder_mesh``) and slow where they lie far apart
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,15 +60,30 @@ AUTO_SAMPLE_FACES = 1 << 16
 same Topology always gives the same answer, so "auto" the same bits)."""
 
 
-def prefers_ring(topology: Topology, weighting: str) -> bool:
+def measured_fast_on(device: cl.Device) -> bool:
+    """Whether ``device`` is one where the one-ring kernel was measured faster
+    than the cluster layout: PoCL's CPU device built on LLVM 14 (PyPI's PoCL
+    3.0), whose work-item loop vectorizer widens it ("vectorized loop
+    (vectorization width: 8)" with POCL_VECTORIZER_REMARKS=1).  Debian 12's
+    PoCL 3.1 on LLVM 15 reports "loop not vectorized" for it, and ran it in
+    29.0 ms at 2.22M after RCM against 20.9 for the cluster layout (15.9
+    against 20.7 on PoCL 3.0 in the same process).  Other devices (GPUs
+    among them) are not measured: the cluster layout stays theirs."""
+    version = device.platform.version
+    is_cpu = bool(device.type & cl.device_type.CPU)
+    return is_cpu and "PoCL" in version and re.search(r"\bLLVM 14\.", version) is not None
+
+
+def prefers_ring(topology: Topology, weighting: str, device: cl.Device) -> bool:
     """For ``method="auto"``: whether ``topology``'s vertex normals with
-    ``weighting`` run on the one-ring layout rather than the cluster layout.
-    Only for AUTO_WEIGHTINGS, with at least AUTO_MIN_VERTICES vertices,
-    without internal reordering (whose passes to and from the internal order
-    cost more than the kernel saves: 40.8 ms at 2.22M against 21.1 for the
-    cluster layout), and where the faces' vertex ids are near each other
-    (has_near_ids).  A function of the Topology and the weighting alone."""
-    return weighting in AUTO_WEIGHTINGS and has_near_ids(topology)
+    ``weighting`` run on the one-ring layout on ``device`` rather than the
+    cluster layout.  Only for AUTO_WEIGHTINGS, on a device measured_fast_on,
+    with at least AUTO_MIN_VERTICES vertices, without internal reordering
+    (whose passes to and from the internal order cost more than the kernel
+    saves: 40.8 ms at 2.22M against 21.1 for the cluster layout), and where
+    the faces' vertex ids are near each other (has_near_ids).  A function of
+    the Topology, the weighting and the device alone."""
+    return weighting in AUTO_WEIGHTINGS and measured_fast_on(device) and has_near_ids(topology)
 
 
 def has_near_ids(topology: Topology) -> bool:
