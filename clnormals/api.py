@@ -130,10 +130,11 @@ def vertex_normals(
         scattered), "fused" (one kernel over per-vertex face pairs),
         "gather" (face kernel, then a CSR gather), "stream" (CPU devices:
         face streams summed into per-thread accumulators, no adjacency
-        built), or "auto" (default): with area or uniform weighting, for a
-        Topology of 2**18 vertices or more whose faces join near ids (as
-        after ``reorder_mesh``) "ring", otherwise for a Topology "clusters"
-        from its second call on, its first call a
+        built), or "auto" (default): with area or uniform weighting, on a
+        device where it was measured faster (PoCL 3.0), for a Topology of
+        2**18 vertices or more whose faces join near ids (as after
+        ``reorder_mesh``) "ring", otherwise for a Topology "clusters" from
+        its second call on, its first call a
         per-vertex kernel with the same bits and no layout to build; for raw
         faces "stream" on a CPU device
         and "gather" elsewhere (a one-off call would not repay building an
