@@ -40,7 +40,7 @@ class TopologyConstants:
         self._clusters: clusters.ClusterLayout | None = None
         self._ring: ring.RingLayout | None = None
         self._ring_lock = threading.Lock()  # not _lock: ring.build reads the constants
-        self._near_ids: bool | None = None
+        self._near_ids: bool | None = None  # ring.prefers_ring's tests of the device and the Topology
         self._automatic_calls = 0
 
     @property
@@ -83,10 +83,11 @@ class TopologyConstants:
     def prefers_ring(self, weighting: str) -> bool:
         """For ``method="auto"``: ring.prefers_ring of the Topology on this
         context's device, its test of the Topology made once."""
-        if weighting not in ring.AUTO_WEIGHTINGS or not ring.measured_fast_on(self.context.devices[0]):
+        if weighting not in ring.AUTO_WEIGHTINGS:
             return False
-        if self._near_ids is None:
-            self._near_ids = ring.has_near_ids(self.topology)
+        if self._near_ids is None:  # both tests once: they hold for every call here
+            device = self.context.devices[0]
+            self._near_ids = ring.measured_fast_on(device) and ring.has_near_ids(self.topology)
         return self._near_ids
 
     def prefers_clusters(self) -> bool:
