@@ -29,7 +29,7 @@ def _info(_args) -> int:
 
     import clnormals
     from clnormals.backends import opencl
-    from clnormals.backends.opencl import context
+    from clnormals.backends.opencl import context, ring
 
     print(
         f"clnormals {clnormals.__version__}, numpy {np.__version__}, pyopencl {cl.VERSION_TEXT}, "
@@ -51,6 +51,11 @@ def _info(_args) -> int:
         )
     print(f"default device (*): {choice.reason}; $PYOPENCL_CTX overrides it, queue= overrides both")
     print(f"PoCL worker threads: {context.pocl_affinity_reason}")
+    fast = ring.measured_fast_on(choice.device)
+    print(
+        "one-ring kernel under method='auto' (area and uniform weighting, renumbered meshes of 2**18+ vertices): "
+        + ("yes, measured fast on this device" if fast else "no, not measured fast on this device (the cluster layout)")
+    )
     return 0
 
 

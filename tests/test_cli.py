@@ -305,6 +305,11 @@ def test_preview_lights_the_outside_of_a_closed_mesh():
 def test_info_runs(capsys):
     code, out, _ = run(["info"], capsys)
     assert code == 0 and "kernel folder" in out and "default device" in out
+    from clnormals.backends.opencl import choose_device, ring
+
+    said = "yes, measured fast" if ring.measured_fast_on(choose_device().device) else "no, not measured fast"
+    line = next(line for line in out.splitlines() if line.startswith("one-ring kernel under method='auto'"))
+    assert said in line
 
 
 def test_diagnose_edges_match_a_plain_count():
