@@ -28,6 +28,15 @@
 #define CLN_FMA(a, b, c) fma((a), (b), (c))
 #endif
 
+/* The other two vertices of corner c (= f * 3 + k) of the faces ((F * 3)
+ * int): its face (v, ahead, behind) seen from its vertex, winding kept. */
+CLN_INLINE void cln_corner_neighbours(__global const int *faces, int c, int *ahead, int *behind)
+{
+    int base = c - c % 3;
+    *ahead = faces[base + (c + 1) % 3];
+    *behind = faces[base + (c + 2) % 3];
+}
+
 /* a * b - c * d with Kahan's algorithm: w = c * d, and its rounding error
  * fma(c, d, -w) taken back out of fma(a, b, -w).  Within ~1.5 ulp, and
  * exactly 0 when (a, b) and (c, d) are the same product (a x a, and a x -a,

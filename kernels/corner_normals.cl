@@ -440,8 +440,8 @@ __kernel void corner_normals_scatter(__global const int *row_vertex,
 CLN_INLINE void cln_corner_of(CLN_POSITIONS positions, __global const int *faces, int c, float px, float py, float pz,
                           float *u, float *n)
 {
-    int base = c - c % 3;
-    int j = faces[base + (c + 1) % 3], k = faces[base + (c + 2) % 3];
+    int j, k;
+    cln_corner_neighbours(faces, c, &j, &k);
     cln_pair_terms(positions, j, k, px, py, pz, &u[0], &u[1], &u[2], &n[0], &n[1], &n[2]);
 }
 

@@ -89,9 +89,11 @@ __kernel void ring_build(__global const int *offsets,
     int slot[CLN_RING];
     slot[0] = degree > 0 ? start_ahead : v;
     int current = start_behind; /* the neighbour behind the face reached */
+    int closing = v;            /* the fan's last neighbour, slot[degree] */
 #pragma unroll
     for (int t = 1; t < CLN_RING; ++t) {
         slot[t] = t <= degree ? current : v;
+        closing = t == degree ? current : closing;
         int next = current;
         bool found = false;
 #pragma unroll
@@ -107,7 +109,11 @@ __kernel void ring_build(__global const int *offsets,
     /* a closed fan (no face opens it) then closes on its start by itself:
      * with no neighbour ahead of two faces or behind two, each face has one
      * successor and one predecessor, and a walk that met every face before
-     * coming back has its last neighbour, slot[degree], its first */
+     * coming back has its last neighbour, slot[degree], its first.  The test
+     * stays all the same: without it LLVM's SLP pass pairs the walk's
+     * selects first, and PoCL 3.0 no longer vectorizes the kernel (112-125
+     * ms at 2.22M against 45-51). */
+    regular &= degree == 0 || starts == 1 || closing == start_ahead;
 #pragma unroll
     for (int s = 0; s < CLN_RING; ++s)
         ring[s * n_vertices + v] = regular ? slot[s] : v;
@@ -180,10 +186,9 @@ __kernel void vertex_normals_ring_listed(CLN_POSITIONS positions,
     float sx = 0.0f, sy = 0.0f, sz = 0.0f;
     int end = offsets[v + 1];
     for (int e = offsets[v]; e < end; ++e) {
-        int corner = corners[e];
-        int base = corner - corner % 3;
-        cln_add_pair(positions, faces[base + (corner + 1) % 3], faces[base + (corner + 2) % 3], px, py, pz, &sx, &sy,
-                     &sz);
+        int j, k;
+        cln_corner_neighbours(faces, corners[e], &j, &k);
+        cln_add_pair(positions, j, k, px, py, pz, &sx, &sy, &sz);
     }
     cln_store_unit(sx, sy, sz, v, normals);
 }

@@ -40,7 +40,7 @@ class TopologyConstants:
         self._clusters: clusters.ClusterLayout | None = None
         self._ring: ring.RingLayout | None = None
         self._ring_lock = threading.Lock()  # not _lock: ring.build reads the constants
-        self._near_ids: bool | None = None  # ring.prefers_ring's tests of the device and the Topology
+        self._prefers_ring: dict[str, bool] = {}  # ring.prefers_ring by weighting, decided once
         self._automatic_calls = 0
 
     @property
@@ -81,14 +81,19 @@ class TopologyConstants:
             return self._ring
 
     def prefers_ring(self, weighting: str) -> bool:
-        """For ``method="auto"``: ring.prefers_ring of the Topology on this
-        context's device, its test of the Topology made once."""
-        if weighting not in ring.AUTO_WEIGHTINGS:
-            return False
-        if self._near_ids is None:  # both tests once: they hold for every call here
-            device = self.context.devices[0]
-            self._near_ids = ring.measured_fast_on(device) and ring.has_near_ids(self.topology)
-        return self._near_ids
+        """For ``method="auto"``: ring.prefers_ring of the Topology with
+        ``weighting`` on this context's device, decided once (a function of
+        those alone)."""
+        found = self._prefers_ring.get(weighting)
+        if found is None:
+            found = self._prefers_ring[weighting] = ring.prefers_ring(self.topology, weighting, self.context.devices[0])
+        return found
+
+    def steady_method(self, weighting: str) -> str:
+        """What ``method="auto"`` runs with ``weighting`` once the layouts are
+        built: "ring" where prefers_ring, else "clusters" (whose first call
+        vertex_normals runs as "rows", prefers_clusters)."""
+        return "ring" if self.prefers_ring(weighting) else "clusters"
 
     def prefers_clusters(self) -> bool:
         """For ``method="auto"``: whether this call should use the cluster

@@ -72,9 +72,7 @@ class Frames:
         # the topology's constants are shared with every other caller; the
         # workspace (scratch) is this pipeline's own
         self.workspace = None if isinstance(topology, Grid) else Workspace(constants_of(topology, self.queue.context))
-        if method == "auto":  # as the one-call API resolves it once the layouts are built
-            method = "ring" if self.workspace.constants.prefers_ring(weighting) else "clusters"
-        self.method = method
+        self.method = self.workspace.constants.steady_method(weighting) if method == "auto" else method
         self.zero_copy = buffers.shares_host_memory(self.queue.device)
         staging_shape = frame_shape if topology.n_vertices else (1, 3)
         self.slots = [_Slot(self.queue, staging_shape, self.zero_copy) for _ in range(2)]

@@ -237,10 +237,9 @@ def vertex_normals(
         return result
     constants = constants_of(topology, queue.context)
     if method == "auto":
-        if constants.prefers_ring(weighting):
-            method = "ring"
-        else:
-            method = "clusters" if constants.prefers_clusters() else "rows"
+        method = constants.steady_method(weighting)
+        if method == "clusters" and not constants.prefers_clusters():
+            method = "rows"  # the same bits, no layout yet
     if method == "clusters":
         constants.build_clusters(queue, vertices, weighting)
 
