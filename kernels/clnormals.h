@@ -151,7 +151,11 @@ CLN_INLINE float3 cln_select3(float3 a, float3 b, int3 c)
 /* Position arrays come in two layouts, chosen by CLN_PACKED_POSITIONS:
  * 1: (V * 3) packed floats (the caller's array), 0: (V,) float4 (padded
  * internal copy).  CLN_LOAD_XYZ reads one row into three scalars: PoCL 3.0's
- * vectorizer widens scalar code, not float3 maths (2x measured here). */
+ * vectorizer widens scalar code, not float3 maths (2x measured here).  A
+ * float4 row is read as floats too: loaded as one float4 (a vector-typed
+ * load) it left vertex_normals_fused and vertex_normals_ring unvectorized
+ * on a Topology(reorder="rcm"), 38-40 ms at 2.22M against 26-30
+ * (tests/test_vectorized.py checks the compiler's remarks). */
 #ifdef CLN_PACKED_POSITIONS
 #if CLN_PACKED_POSITIONS
 #define CLN_POSITIONS __global const float *
@@ -164,7 +168,7 @@ CLN_INLINE float3 cln_select3(float3 a, float3 b, int3 c)
 #define CLN_POSITION(p, i) ((p)[(i)].xyz)
 #define CLN_POSITION_ADDRESS(p, i) ((p) + (i))
 #define CLN_LOAD_XYZ(p, i, X, Y, Z) \
-    { float4 q_ = (p)[(i)]; X = q_.x; Y = q_.y; Z = q_.z; }
+    { __global const float *r_ = (__global const float *)((p) + (i)); X = r_[0]; Y = r_[1]; Z = r_[2]; }
 #endif
 #endif
 

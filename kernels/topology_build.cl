@@ -247,7 +247,9 @@ __kernel void link_corners(__global const int *vertices, __global const int *off
 /* link_slots -- link_corners for the vertices with at most CLN_SLOTS
  * corners (others are left for it): the same rule, on the slot pairs alone,
  * in fully unrolled loops and with no early return, so that PoCL can
- * vectorize across work-items (see vertex_normals_fused).  One work-item
+ * vectorize across work-items (see vertex_normals_fused); PoCL 3.0's LLVM 14
+ * declines to ("the cost-model indicates that vectorization is not
+ * beneficial", its remarks), so it runs a work-item at a time.  One work-item
  * per vertex (global size may exceed V; ids past the end redo the last).
  * Inputs and outputs as link_corners, but no overflow and no list.
  */

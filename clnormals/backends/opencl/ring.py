@@ -80,7 +80,8 @@ def prefers_ring(topology: Topology, weighting: str, device: cl.Device) -> bool:
     cluster layout.  Only for AUTO_WEIGHTINGS, on a device measured_fast_on,
     with at least AUTO_MIN_VERTICES vertices, without internal reordering
     (whose passes to and from the internal order cost more than the kernel
-    saves: 40.8 ms at 2.22M against 21.1 for the cluster layout), and where
+    saves: 26.4 ms at 2.22M against 21.8 for the cluster layout, 40.8 before
+    the float4 rows were read as floats), and where
     the faces' vertex ids are near each other (has_near_ids).  A function of
     the Topology, the weighting and the device alone."""
     return weighting in AUTO_WEIGHTINGS and measured_fast_on(device) and has_near_ids(topology)
