@@ -3,6 +3,7 @@ memory-bandwidth floor, and a description of the machine."""
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import os
 import platform
@@ -83,17 +84,55 @@ def vtk_point_normals(vertices: np.ndarray, faces: np.ndarray):
     return run
 
 
+COLLECT_EACH_CALL = os.environ.get("CLNORMALS_BENCH_COLLECT_EACH_CALL") == "1"
+"""Whether the timing helpers run ``gc.collect()`` before each timed call,
+as they did until the fifteenth session, rather than keep the collector off
+while they time (timeit's way; the default).  A full collection walks every
+Python object of the process (~184k with the peers loaded) and leaves the
+caches to the collector: it added ~0.55 ms to a bunny call of clnormals
+and as much to one of VTK's filter (1.05 against 0.49 ms and 1.47 against
+0.93, back to back), a cost of the harness that no caller's loop pays
+(docs/performance.md, Vertex normals, "Fifteenth session").  Set
+CLNORMALS_BENCH_COLLECT_EACH_CALL=1 to time as before."""
+
+
+@contextlib.contextmanager
+def collector_paused():
+    """No garbage collection inside the block (one before it), unless
+    COLLECT_EACH_CALL.  The calls timed here leave no cyclic garbage
+    (300 vertex and corner normal calls, 50 one-shot calls and Topologies:
+    gc.collect() found 0 objects after them)."""
+    if COLLECT_EACH_CALL:
+        yield
+        return
+    gc.collect()
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
+def _before_call() -> None:
+    if COLLECT_EACH_CALL:
+        gc.collect()
+
+
 def time_call(fn, *, min_reps: int = 5, max_reps: int = 50, budget_s: float = 2.0, warmup: int = 1) -> dict:
-    """Median and min wall time (ms) of fn() over repetitions after warm-ups."""
+    """Median and min wall time (ms) of fn() over repetitions after warm-ups
+    (the collector paused: collector_paused)."""
     for _ in range(warmup):
         fn()
     times = []
-    start = time.perf_counter()
-    while len(times) < min_reps or (len(times) < max_reps and time.perf_counter() - start < budget_s):
-        gc.collect()
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
+    with collector_paused():
+        start = time.perf_counter()
+        while len(times) < min_reps or (len(times) < max_reps and time.perf_counter() - start < budget_s):
+            _before_call()
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
     return {"median_ms": 1e3 * statistics.median(times), "min_ms": 1e3 * min(times), "reps": len(times)}
 
 
@@ -101,19 +140,21 @@ def interleaved_seconds(calls: dict, rounds: int, warm_ups: dict | None = None) 
     """Wall seconds of each call of ``{name: (fn, n_calls)}``, timed in
     rounds: call r of every case runs before call r + 1 of any, so that a
     slow spell of this shared machine hits all cases alike rather than one.
-    Each case is warmed up first by ``warm_ups[name]()`` (default: ``fn()``)."""
+    Each case is warmed up first by ``warm_ups[name]()`` (default: ``fn()``).
+    The collector is paused while they run (collector_paused)."""
     warm_ups = warm_ups or {}
     for name, (fn, _) in calls.items():
         warm_ups.get(name, fn)()
     seconds: dict[str, list[float]] = {name: [] for name in calls}
-    for round_ in range(rounds):
-        for name, (fn, n_calls) in calls.items():
-            if round_ >= n_calls:
-                continue
-            gc.collect()
-            t0 = time.perf_counter()
-            fn()
-            seconds[name].append(time.perf_counter() - t0)
+    with collector_paused():
+        for round_ in range(rounds):
+            for name, (fn, n_calls) in calls.items():
+                if round_ >= n_calls:
+                    continue
+                _before_call()
+                t0 = time.perf_counter()
+                fn()
+                seconds[name].append(time.perf_counter() - t0)
     return seconds
 
 
@@ -158,6 +199,7 @@ def machine() -> dict:
         "clnormals": clnormals.__version__,
         "device": device_text,
         "load_average": os.getloadavg(),
+        "garbage_collector": "collected before each timed call" if COLLECT_EACH_CALL else "paused while timing",
     }
 
 

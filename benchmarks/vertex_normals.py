@@ -289,8 +289,8 @@ def call_overhead(queue, rounds: int) -> dict:
     seconds = interleaved_seconds(calls, rounds, {name: _twice(fn) for name, (fn, _) in calls.items()})
     result = {name: 1e3 * statistics.median(values) for name, values in seconds.items()}
     # back to back, as in a loop over frames: PoCL's worker threads stay awake
-    # between calls and the code stays in cache (the rounds above collect
-    # garbage before each call, and the threads fall asleep)
+    # between calls and the code stays in cache (in the rounds above the
+    # other cases run in between, and the threads fall asleep)
     for name, (fn, _) in calls.items():
         per_call = []
         for _ in range(5):
