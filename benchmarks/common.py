@@ -7,6 +7,7 @@ import contextlib
 import gc
 import os
 import platform
+import random
 import statistics
 import time
 from pathlib import Path
@@ -140,15 +141,23 @@ def interleaved_seconds(calls: dict, rounds: int, warm_ups: dict | None = None) 
     """Wall seconds of each call of ``{name: (fn, n_calls)}``, timed in
     rounds: call r of every case runs before call r + 1 of any, so that a
     slow spell of this shared machine hits all cases alike rather than one.
+    Each round runs the cases in its own order (shuffled, seeded by the
+    round), so that no case always follows the same one: a call after its
+    own library's cases finds its code in the caches, one after a peer's
+    does not (at the bunny, clnormals 0.71 ms after its own cases against
+    VTK's 1.58 after trimesh's; 0.64 against 1.04-1.08 alternated pairwise).
     Each case is warmed up first by ``warm_ups[name]()`` (default: ``fn()``).
     The collector is paused while they run (collector_paused)."""
     warm_ups = warm_ups or {}
     for name, (fn, _) in calls.items():
         warm_ups.get(name, fn)()
     seconds: dict[str, list[float]] = {name: [] for name in calls}
+    names = list(calls)
     with collector_paused():
         for round_ in range(rounds):
-            for name, (fn, n_calls) in calls.items():
+            random.Random(round_).shuffle(names)
+            for name in names:
+                fn, n_calls = calls[name]
                 if round_ >= n_calls:
                     continue
                 _before_call()
