@@ -161,8 +161,20 @@ CLN_INLINE float3 cln_select3(float3 a, float3 b, int3 c)
 #define CLN_POSITIONS __global const float *
 #define CLN_POSITION(p, i) cln_load3_scalar((i), (p))
 #define CLN_POSITION_ADDRESS(p, i) ((p) + 3 * (i))
+/* Each compiler's form: the same loads, but LLVM 14 (PyPI's PoCL 3.0)
+ * vectorizes the one-ring and fused kernels best from int offsets (ring
+ * 14.6 ms at 2.22M after RCM, 17.1-17.2 from a row pointer), while LLVM 15
+ * (Debian 12's PoCL 3.1) pairs the int offsets' loads into 2-lane vectors
+ * first, and then left both kernels unvectorized with area weighting, the
+ * one-ring one with uniform too ("instruction return type cannot be
+ * vectorized"; ring 27.5 ms, 17.3-17.7 from a row pointer). */
+#if defined(__clang_major__) && __clang_major__ == 14
 #define CLN_LOAD_XYZ(p, i, X, Y, Z) \
     { int o_ = 3 * (i); X = (p)[o_]; Y = (p)[o_ + 1]; Z = (p)[o_ + 2]; }
+#else
+#define CLN_LOAD_XYZ(p, i, X, Y, Z) \
+    { __global const float *r_ = (p) + 3 * (i); X = r_[0]; Y = r_[1]; Z = r_[2]; }
+#endif
 #else
 #define CLN_POSITIONS __global const float4 *
 #define CLN_POSITION(p, i) ((p)[(i)].xyz)

@@ -158,13 +158,14 @@ DEBIAN_POCL = "OpenCL 3.0 PoCL 3.1+debian  Linux, None+Asserts, RELOC, SPIR, LLV
 
 def test_the_devices_the_ring_was_measured_fast_on():
     assert ring.measured_fast_on(_Device(PYPI_POCL))
-    assert not ring.measured_fast_on(_Device(DEBIAN_POCL))
+    assert ring.measured_fast_on(_Device(DEBIAN_POCL))
+    assert not ring.measured_fast_on(_Device(DEBIAN_POCL.replace("LLVM 15.0.6", "LLVM 16.0.6")))
     assert not ring.measured_fast_on(_Device(PYPI_POCL, cl.device_type.GPU))
     assert not ring.measured_fast_on(_Device("OpenCL 3.0 CUDA 12.4.131"))
 
 
 def test_auto_prefers_the_ring_for_large_meshes_of_near_ids():
-    fast, slow = _Device(PYPI_POCL), _Device(DEBIAN_POCL)
+    fast, slow = _Device(PYPI_POCL), _Device(PYPI_POCL, cl.device_type.GPU)
     vertices, faces = grid_mesh(520)  # 270,400 vertices
     topology = clnormals.Topology(faces, len(vertices))
     assert [ring.prefers_ring(topology, w, fast) for w in clnormals.WEIGHTINGS] == [

@@ -63,15 +63,18 @@ same Topology always gives the same answer, so "auto" the same bits)."""
 def measured_fast_on(device: cl.Device) -> bool:
     """Whether ``device`` is one where the one-ring kernel was measured faster
     than the cluster layout: PoCL's CPU device built on LLVM 14 (PyPI's PoCL
-    3.0), whose work-item loop vectorizer widens it ("vectorized loop
-    (vectorization width: 8)" with POCL_VECTORIZER_REMARKS=1).  Debian 12's
-    PoCL 3.1 on LLVM 15 reports "loop not vectorized" for it, and ran it in
-    29.0 ms at 2.22M after RCM against 20.9 for the cluster layout (15.9
-    against 20.7 on PoCL 3.0 in the same process).  Other devices (GPUs
-    among them) are not measured: the cluster layout stays theirs."""
+    3.0) or LLVM 15 (Debian 12's PoCL 3.1), whose work-item loop vectorizer
+    widens it ("vectorized loop (vectorization width: 8)" with
+    POCL_VECTORIZER_REMARKS=1; clnormals.h loads the positions in the form
+    each of the two vectorizes).  At 2.22M vertices after RCM, paired in one
+    process (11 rounds): area 14.64 ms against 20.40 on 3.0, 17.75 against
+    20.41 on 3.1; uniform 18.99 / 20.51 and 19.72 / 20.61.  Before that form,
+    PoCL 3.1 reported "loop not vectorized" for it and ran it in 27.5-29.0
+    ms.  Other devices (GPUs among them) are not measured: the cluster layout
+    stays theirs."""
     version = device.platform.version
     is_cpu = bool(device.type & cl.device_type.CPU)
-    return is_cpu and "PoCL" in version and re.search(r"\bLLVM 14\.", version) is not None
+    return is_cpu and "PoCL" in version and re.search(r"\bLLVM 1[45]\.", version) is not None
 
 
 def prefers_ring(topology: Topology, weighting: str, device: cl.Device) -> bool:
