@@ -131,7 +131,8 @@ def vertex_normals(
         "gather" (face kernel, then a CSR gather), "stream" (CPU devices:
         face streams summed into per-thread accumulators, no adjacency
         built), or "auto" (default): with area or uniform weighting, on a
-        device where it was measured faster (PoCL 3.0), for a Topology of
+        device where it was measured faster (PoCL's CPU device on LLVM 14 or
+        15: PyPI's 3.0, Debian 12's 3.1), for a Topology of
         2**18 vertices or more whose faces join near ids (as after
         ``reorder_mesh``) "ring", otherwise for a Topology "clusters" from
         its second call on, its first call a
