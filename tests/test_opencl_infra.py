@@ -22,21 +22,32 @@ def fake_device(kind, platform_name, platform_version):
     return SimpleNamespace(type=kind, platform=SimpleNamespace(name=platform_name, version=platform_version))
 
 
-POCL_30 = ("Portable Computing Language", "OpenCL 3.0 PoCL 3.0-rc2  Linux, Release")
-POCL_31 = ("Portable Computing Language", "OpenCL 3.0 PoCL 3.1+debian  Linux, None+Asserts")
+POCL_30 = ("Portable Computing Language", "OpenCL 3.0 PoCL 3.0-rc2  Linux, Release, RELOC, LLVM 14.0.6, SLEEF")
+POCL_31 = ("Portable Computing Language", "OpenCL 3.0 PoCL 3.1+debian  Linux, None+Asserts, RELOC, SPIR, LLVM 15.0.6")
+POCL_60 = ("Portable Computing Language", "OpenCL 3.0 PoCL 6.0  Linux, Release, RELOC, LLVM 18.1.8")
 NVIDIA = ("NVIDIA CUDA", "OpenCL 3.0 CUDA 12.4")
 
 
-def test_device_choice_prefers_gpu_then_newest_pocl(monkeypatch):
+def test_device_choice_prefers_gpu_then_the_tuned_pocl_then_the_newest(monkeypatch):
     cpu30 = fake_device(cl.device_type.CPU, *POCL_30)
     cpu31 = fake_device(cl.device_type.CPU, *POCL_31)
+    cpu60 = fake_device(cl.device_type.CPU, *POCL_60)
     gpu = fake_device(cl.device_type.GPU, *NVIDIA)
     monkeypatch.setattr(context, "all_devices", lambda: [cpu30, cpu31, gpu])
     choice = context.choose_device()
     assert choice.device is gpu and "GPU" in choice.reason
-    monkeypatch.setattr(context, "all_devices", lambda: [cpu30, cpu31])
+    monkeypatch.setattr(context, "all_devices", lambda: [cpu31, cpu30, cpu60])
     choice = context.choose_device()
-    assert choice.device is cpu31 and "newest PoCL (3.1)" in choice.reason
+    assert choice.device is cpu30 and "PoCL 3.0 on LLVM 14" in choice.reason
+    monkeypatch.setattr(context, "all_devices", lambda: [cpu31, cpu60])
+    choice = context.choose_device()
+    assert choice.device is cpu60 and "newest PoCL (6.0)" in choice.reason
+
+
+def test_pocl_llvm_major():
+    assert context.pocl_llvm_major(SimpleNamespace(version=POCL_30[1])) == 14
+    assert context.pocl_llvm_major(SimpleNamespace(version=POCL_31[1])) == 15
+    assert context.pocl_llvm_major(SimpleNamespace(version=NVIDIA[1])) is None
 
 
 def test_default_queue_is_pocl_here(queue):

@@ -2,7 +2,8 @@
 
 Order: an explicit ``queue=`` wins; else ``$PYOPENCL_CTX`` (pyopencl's own
 convention, e.g. ``0:1``); else the best device found: a GPU if there is one,
-else the newest PoCL, else the first device.
+else a PoCL (the one on TUNED_LLVM if any, else the newest), else the first
+device.
 """
 
 from __future__ import annotations
@@ -77,6 +78,26 @@ class DeviceChoice:
     reason: str
 
 
+TUNED_LLVM = 14
+"""The LLVM of the PoCL whose vectorizer the kernels are written for and
+were measured fastest on (PyPI's PoCL 3.0).  With Debian 12's PoCL 3.1 (LLVM
+15) installed beside it, both in one process, 2.22M vertices and grids of
+2048 x 2048 on the Intel host (docs/performance.md, Vertex normals,
+"Fifteenth session"): grid normals 13.73 ms on 3.0 against 42.58 on 3.1,
+heightfields 6.82 against 31.80, the one-ring kernel after reorder_mesh
+14.64 against 17.75, the one-shot stream kernel 67.81 against 75.90, the
+cluster layout 21.71 against 20.91 (within noise) and fused 25.11 against
+27.65.  So where several PoCLs are installed the default is the one on this
+LLVM, not the newest."""
+
+
+def pocl_llvm_major(platform) -> int | None:
+    """The major version of the LLVM a PoCL platform was built on, from its
+    version string ("... LLVM 14.0.6 ..."); None where it names none."""
+    match = re.search(r"\bLLVM (\d+)\.", platform.version)
+    return int(match.group(1)) if match else None
+
+
 def _pocl_version(platform: cl.Platform) -> tuple[int, ...] | None:
     if "Portable Computing Language" not in platform.name and "PoCL" not in platform.version:
         return None
@@ -104,9 +125,15 @@ def choose_device() -> DeviceChoice:
         return DeviceChoice(gpus[0], f"first GPU of {len(devices)} device(s)")
     pocl = [d for d in devices if _pocl_version(d.platform) is not None]
     if pocl:
-        newest = max(pocl, key=lambda d: _pocl_version(d.platform))  # max keeps the first of equals
+        tuned = [d for d in pocl if pocl_llvm_major(d.platform) == TUNED_LLVM]
+        candidates = tuned or pocl
+        newest = max(candidates, key=lambda d: _pocl_version(d.platform))  # max keeps the first of equals
         version = ".".join(map(str, _pocl_version(newest.platform)))
-        return DeviceChoice(newest, f"no GPU; newest PoCL ({version}) of {len(devices)} device(s)")
+        if tuned:
+            which = f"PoCL {version} on LLVM {TUNED_LLVM}, the kernels' tuned compiler"
+        else:
+            which = f"newest PoCL ({version})"
+        return DeviceChoice(newest, f"no GPU; {which}, of {len(devices)} device(s)")
     return DeviceChoice(devices[0], f"no GPU and no PoCL; first of {len(devices)} device(s)")
 
 

@@ -14,7 +14,6 @@ mesh renumbered by ``reorder_mesh``) and slow where they lie far apart
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -23,6 +22,7 @@ import pyopencl as cl
 from ...topology import Topology
 from ...validate import WEIGHTINGS
 from . import buffers
+from .context import pocl_llvm_major
 from .programs import kernels
 
 RING_SLOTS = 8
@@ -72,9 +72,8 @@ def measured_fast_on(device: cl.Device) -> bool:
     PoCL 3.1 reported "loop not vectorized" for it and ran it in 27.5-29.0
     ms.  Other devices (GPUs among them) are not measured: the cluster layout
     stays theirs."""
-    version = device.platform.version
     is_cpu = bool(device.type & cl.device_type.CPU)
-    return is_cpu and "PoCL" in version and re.search(r"\bLLVM 1[45]\.", version) is not None
+    return is_cpu and "PoCL" in device.platform.version and pocl_llvm_major(device.platform) in (14, 15)
 
 
 def prefers_ring(topology: Topology, weighting: str, device: cl.Device) -> bool:
