@@ -45,9 +45,9 @@ def test_device_choice_prefers_gpu_then_the_tuned_pocl_then_the_newest(monkeypat
 
 
 def test_pocl_llvm_major():
-    assert context.pocl_llvm_major(SimpleNamespace(version=POCL_30[1])) == 14
-    assert context.pocl_llvm_major(SimpleNamespace(version=POCL_31[1])) == 15
-    assert context.pocl_llvm_major(SimpleNamespace(version=NVIDIA[1])) is None
+    assert context.pocl_llvm_major(SimpleNamespace(name=POCL_30[0], version=POCL_30[1])) == 14
+    assert context.pocl_llvm_major(SimpleNamespace(name=POCL_31[0], version=POCL_31[1])) == 15
+    assert context.pocl_llvm_major(SimpleNamespace(name=NVIDIA[0], version=NVIDIA[1] + ", LLVM 15.0.0")) is None
 
 
 def test_default_queue_is_pocl_here(queue):

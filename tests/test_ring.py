@@ -149,7 +149,8 @@ class _Device:
 
     def __init__(self, version: str, kind=cl.device_type.CPU):
         self.type = kind
-        self.platform = type("Platform", (), {"version": version})()
+        name = "NVIDIA CUDA" if "CUDA" in version else "Portable Computing Language"
+        self.platform = type("Platform", (), {"name": name, "version": version})()
 
 
 PYPI_POCL = "OpenCL 3.0 PoCL 3.0-rc2  Linux, Release, RELOC, LLVM 14.0.6, SLEEF, DISTRO, POCL_DEBUG"

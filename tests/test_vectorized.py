@@ -23,7 +23,7 @@ from collections import defaultdict
 
 import pytest
 
-from clnormals.backends.opencl import ring
+from clnormals.backends.opencl import context, ring
 
 VECTORIZED = (
     "vertex_normals_fused",
@@ -99,7 +99,7 @@ def test_loop_remarks_parses_pocl_log():
 
 @pytest.mark.slow
 def test_kernels_written_to_vectorize_are_vectorized(queue):
-    if not (ring.measured_fast_on(queue.device) and "LLVM 14." in queue.device.platform.version):
+    if not (ring.measured_fast_on(queue.device) and context.pocl_llvm_major(queue.device.platform) == 14):
         pytest.skip(f"the remarks checked are PoCL 3.0's (LLVM 14), not {queue.device.platform.version.strip()}'s")
     # neither PoCL's cache nor clnormals' own (a binary holds the work-group
     # functions already made, and PoCL then makes and remarks on none)

@@ -93,7 +93,10 @@ LLVM, not the newest."""
 
 def pocl_llvm_major(platform) -> int | None:
     """The major version of the LLVM a PoCL platform was built on, from its
-    version string ("... LLVM 14.0.6 ..."); None where it names none."""
+    version string ("... LLVM 14.0.6 ..."); None for another platform or a
+    PoCL that names none."""
+    if _pocl_version(platform) is None:
+        return None
     match = re.search(r"\bLLVM (\d+)\.", platform.version)
     return int(match.group(1)) if match else None
 

@@ -73,7 +73,7 @@ def measured_fast_on(device: cl.Device) -> bool:
     ms.  Other devices (GPUs among them) are not measured: the cluster layout
     stays theirs."""
     is_cpu = bool(device.type & cl.device_type.CPU)
-    return is_cpu and "PoCL" in device.platform.version and pocl_llvm_major(device.platform) in (14, 15)
+    return is_cpu and pocl_llvm_major(device.platform) in (14, 15)
 
 
 def prefers_ring(topology: Topology, weighting: str, device: cl.Device) -> bool:
